@@ -242,6 +242,74 @@ def avalanche_step(x_m: npt.ArrayLike, y_m: npt.ArrayLike, wedge: Wedge, *, dire
     return mirror * x, y, moved
 
 
+@dataclass(frozen=True)
+class InitialSlough:
+    """Result of :func:`initial_slough`: the markers after the start-up failure.
+
+    markers: the table with moved ``x_m``, ``y_m``.  moved_share: share of the
+    marker area that was in the failing wedge U.  buried_share: share of the
+    marker area that stayed and is now deeper under the surface than before
+    (covered by the deposited wedge L).  wedge: the geometry
+    (None: no slough, the failure angle does not exceed the rest angle).  turn_rad: the rigid turn back to the failure angle (signed as the drum).
+    """
+
+    markers: pd.DataFrame
+    moved_share: float
+    buried_share: float
+    wedge: Wedge | None
+    turn_rad: float
+
+    def to_json(self) -> dict[str, Any]:
+        """The numbers for ``summary.json`` (``applied`` false when there was no wedge)."""
+        return {"applied": self.wedge is not None, "moved_share": self.moved_share,
+                "buried_share": self.buried_share,
+                "wedge_area_m2": None if self.wedge is None else self.wedge.area_m2,
+                "turn_deg": math.degrees(self.turn_rad)}
+
+
+def initial_slough(markers: pd.DataFrame, geometry: BedGeometry, *, omega_rad_s: float, rest_angle_rad: float,
+                   failure_angle_rad: float, rng: np.random.Generator, mixing: Mixing = "wedge") -> InitialSlough:
+    """The start-up failure of a bed started from a horizontal surface (chapter 4), before rolling.
+
+    The experiment starts with a horizontal surface; the bed turns rigidly to the
+    failure angle, and "prior to the formation of a steady continuous plastic
+    region there is an initial slough of material down the free surface displacing
+    the markers in a random unstructured pattern within the elastic region"
+    (chapter 4, which says the dissertation's own simulations left it out). Built
+    as one avalanche of :func:`avalanche_step` from ``failure_angle_rad`` to
+    ``rest_angle_rad`` (the wedge U above the rest chord fills the wedge L below it,
+    burying what lay on the lower part of the surface), then the rigid turn of the
+    drum that brings the surface back to the failure angle, where the continuous
+    layer of the rolling regime flows. ``markers``: tracers in the bed at the
+    failure angle (``x_m``, ``y_m``, ``weight``); not modified. A material whose
+    failure angle does not exceed its rest angle (no cohesion) does not slough:
+    the markers come back unchanged with a zero turn.
+    """
+    x = markers["x_m"].to_numpy(dtype=float)
+    y = markers["y_m"].to_numpy(dtype=float)
+    weight = markers["weight"].to_numpy(dtype=float)
+    total = float(weight.sum())
+    delta = failure_angle_rad - rest_angle_rad
+    if not delta > 0:
+        return InitialSlough(markers.copy(), 0.0, 0.0, None, 0.0)
+    direction: Direction = "ccw" if omega_rad_s > 0 else "cw"
+    wedge = wedge_geometry(geometry, rest_angle_rad=rest_angle_rad, failure_angle_rad=failure_angle_rad)
+    x2, y2, moved = avalanche_step(x, y, wedge, direction=direction, diffusivity_m2_s=0.0, avalanche_time_s=0.0,
+                                   rng=rng, mixing=mixing)
+    # a marker that stayed is deeper under the new surface than under the old one where the deposit L
+    # covers it: depth under a chord at angle a is p . n(a) - h1 (ccw frame)
+    mirror = 1.0 if direction == "ccw" else -1.0
+    ns, nf = _normal(rest_angle_rad), _normal(failure_angle_rad)
+    buried = ~moved & (mirror * x * ns[0] + y * ns[1] > mirror * x * nf[0] + y * nf[1])
+    turn = math.copysign(delta, omega_rad_s)
+    c, s = math.cos(turn), math.sin(turn)
+    out = markers.copy()
+    out["x_m"], out["y_m"] = c * x2 - s * y2, s * x2 + c * y2
+    moved_share = float(weight[moved].sum() / total) if total > 0 else 0.0
+    buried_share = float(weight[buried].sum() / total) if total > 0 else 0.0
+    return InitialSlough(out, moved_share, buried_share, wedge, turn)
+
+
 def surface_angle_series(time_s: npt.ArrayLike, *, omega_rad_s: float, rest_angle_rad: float,
                          failure_angle_rad: float, avalanche_time_s: float,
                          start_s: float = 0.0) -> FloatArray:
@@ -475,5 +543,5 @@ __all__ = [
     "COUNT_COLUMNS", "AVALANCHE_COLUMNS", "MIXING_CHOICES", "Mixing", "Wedge", "wedge_geometry", "wedge_point",
     "exchange", "avalanche_step",
     "surface_angle_series", "AvalancheTransport", "avalanche_transport", "sawtooth_summary",
-    "mean_surface_flow", "avalanche_blend",
+    "mean_surface_flow", "avalanche_blend", "InitialSlough", "initial_slough",
 ]

@@ -88,7 +88,8 @@ def regime_map(drum: Drum, operation: Operation, material: Material, *, rng: np.
                 markers = tracers.finish_sector(n_tracers, flow=flow, rng=rng, area_fraction=marker_fraction)
                 if crit.regime == "avalanching":
                     window, _ = transport.experiment_window_m(avalanche.mean_surface_flow(
-                        flow, rest_angle_rad=crit.rest_angle_rad, failure_angle_rad=crit.failure_angle_rad))
+                        flow, rest_angle_rad=crit.rest_angle_rad, failure_angle_rad=crit.failure_angle_rad),
+                        steepest_surface_rad=crit.failure_angle_rad)
                     _, info, _ = avalanche.avalanche_blend(
                         markers, flow, rest_angle_rad=crit.rest_angle_rad, failure_angle_rad=crit.failure_angle_rad,
                         avalanche_time_s=crit.avalanche_time_s, shear_rate_1_s=crit.avalanche_shear_rate_1_s,

@@ -127,6 +127,10 @@ class SimulateOptions:
     avalanche_mixing : "wedge" or "plug"
         Inside an avalanche's wedge: wedge (Metcalfe et al.'s mixed wedge, default) or plug
         (the slab slides intact, plus shear-induced diffusion: the other limit).
+    initial_slough : corner markers of a rolling direct run first go through the start-up
+        failure of a bed started from a horizontal surface (:func:`model.avalanche.initial_slough`,
+        chapter 4; default True). An avalanching run starts with an avalanche anyway; strip and
+        seeded markers are placed after it (a seed is scanned "upon the conclusion of the initial slough").
     """
 
     flow_model: FlowModel = "parabolic"
@@ -155,6 +159,7 @@ class SimulateOptions:
     start_s: float | None = None
     regime: RegimeChoice = "auto"
     avalanche_mixing: avalanche.Mixing = "wedge"
+    initial_slough: bool = True
 
     def __post_init__(self) -> None:
         if self.regime not in regime.REGIME_CHOICES:
@@ -404,8 +409,12 @@ def _seeded_on_bed(path: str, flow: Any) -> pd.DataFrame:
     return transport.place_on_bed(table, flow, surface_angle_rad=None if angle is None else math.radians(angle))
 
 
-def _window_m(o: SimulateOptions, flow: Any) -> tuple[np.ndarray, dict[str, Any]]:
-    """The analysis window in drum coordinates and how it was chosen (:mod:`model.transport`)."""
+def _window_m(o: SimulateOptions, flow: Any, *, steepest_surface_rad: float | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+    """The analysis window in drum coordinates and how it was chosen (:mod:`model.transport`).
+
+    ``steepest_surface_rad``: the default window must also lie under the surface at this angle
+    (the avalanching sawtooth's failure angle; the window is drawn on its mean surface)."""
     if o.window_polygon_m is not None:
         info: dict[str, Any] = {"source": "window file through calibration" if o.window_files else "given polygon"}
         if len(o.window_files) == 2:
@@ -417,17 +426,37 @@ def _window_m(o: SimulateOptions, flow: Any) -> tuple[np.ndarray, dict[str, Any]
         polygon = transport.band_window_m(flow, depth_m=depth, thickness_m=thickness, span=(span[0], span[1]))
         return polygon, {"source": "band below the model surface", "depth_m": depth, "thickness_m": thickness,
                          "span_s0": span[0], "span_s1": span[1]}
-    polygon, numbers = transport.experiment_window_m(flow)
+    polygon, numbers = transport.experiment_window_m(flow, steepest_surface_rad=steepest_surface_rad)
     return polygon, {"source": "default: like figure 3-3 (see docs/model-transport.md)", **numbers}
 
 
+def corner_markers(flow: Any, criterion: regime.RegimeCriterion, n: int, *, rng: np.random.Generator,
+                   area_fraction: float = defaults.MARKER_FRACTION, initial_slough: bool = True,
+                   mixing: avalanche.Mixing = "wedge") -> tuple[pd.DataFrame, dict[str, Any] | None]:
+    """The experiment's markers for a rolling direct run: the corner rectangle, then the start-up slough.
+
+    :func:`model.tracers.corner_rectangle` on ``flow``'s surface, then (``initial_slough``)
+    :func:`model.avalanche.initial_slough` from the surface angle down to the criterion's rest
+    angle and back. Returns (markers, the slough's numbers for the summary, or None without it).
+    """
+    markers = tracers.corner_rectangle(n, geometry=flow.geometry, epsilon_rad=flow.epsilon_rad,
+                                       direction=flow.direction, rng=rng, area_fraction=area_fraction)
+    if not initial_slough:
+        return markers, None
+    result = avalanche.initial_slough(markers, flow.geometry, omega_rad_s=flow.omega_rad_s,
+                                      rest_angle_rad=criterion.rest_angle_rad, failure_angle_rad=flow.epsilon_rad,
+                                      rng=rng, mixing=mixing)
+    return result.markers, result.to_json()
+
+
 def _direct(o: SimulateOptions, flow: Any, material: Material, half_s: float,
-            criterion: regime.RegimeCriterion | None = None
+            criterion: regime.RegimeCriterion, *, avalanching: bool = False
             ) -> tuple[pd.DataFrame, dict[str, Any], np.ndarray, float | None, pd.DataFrame | None]:
     """The direct transport of :mod:`model.transport`: markers, window, series and metrics.
 
-    With a ``criterion`` (the avalanching regime) the transport is :mod:`model.avalanche`'s
-    and the window is drawn from the mean surface of the sawtooth.
+    ``avalanching``: the transport is :mod:`model.avalanche`'s and the window is drawn
+    from the mean surface of the sawtooth. Rolling corner markers first go through the
+    start-up slough (``o.initial_slough``; its numbers in ``info["initial_slough"]``).
 
     Returns (series, info, window polygon, the seeded start time or None, the surface
     angle table of an avalanching run or None).
@@ -436,8 +465,11 @@ def _direct(o: SimulateOptions, flow: Any, material: Material, half_s: float,
     kw = dict(geometry=flow.geometry, epsilon_rad=flow.epsilon_rad, direction=flow.direction)
     rng = np.random.default_rng(o.seed)
     placement = o.placement
+    slough: dict[str, Any] | None = None
     if placement == "corner":
-        markers = tracers.corner_rectangle(o.direct_tracers, rng=rng, area_fraction=o.marker_fraction, **kw)
+        markers, slough = corner_markers(flow, criterion, o.direct_tracers, rng=rng, area_fraction=o.marker_fraction,
+                                         initial_slough=o.initial_slough and not avalanching,
+                                         mixing=o.avalanche_mixing)
     elif placement == "strip":
         markers = tracers.finish_sector(o.direct_tracers, flow=flow, rng=rng, area_fraction=o.marker_fraction)
     else:
@@ -446,9 +478,10 @@ def _direct(o: SimulateOptions, flow: Any, material: Material, half_s: float,
         if seeded is None:
             raise ValueError(f"--tracers {placement}: no seed.json with time_s beside it; give --start-s")
         seeded_start = float(seeded)
-    if criterion is not None:
+    if avalanching:
         polygon, window_info = _window_m(o, avalanche.mean_surface_flow(
-            flow, rest_angle_rad=criterion.rest_angle_rad, failure_angle_rad=criterion.failure_angle_rad))
+            flow, rest_angle_rad=criterion.rest_angle_rad, failure_angle_rad=criterion.failure_angle_rad),
+            steepest_surface_rad=criterion.failure_angle_rad)
         series, info, moved = avalanche.avalanche_blend(
             markers, flow, rest_angle_rad=criterion.rest_angle_rad, failure_angle_rad=criterion.failure_angle_rad,
             avalanche_time_s=criterion.avalanche_time_s, shear_rate_1_s=criterion.avalanche_shear_rate_1_s,
@@ -458,6 +491,7 @@ def _direct(o: SimulateOptions, flow: Any, material: Material, half_s: float,
             start_s=0.0 if seeded_start is None else seeded_start, mixing=o.avalanche_mixing)
         info["n_tracers"] = len(markers)
         info["window"] = window_info
+        info["initial_slough"] = None
         counts = moved.counts
         surface = counts[["time_s", "surface_angle_rad"]].assign(
             surface_angle_deg=np.degrees(counts["surface_angle_rad"]))
@@ -471,6 +505,7 @@ def _direct(o: SimulateOptions, flow: Any, material: Material, half_s: float,
     info["n_tracers"] = len(markers)
     info["window"] = window_info
     info["window_reach"] = _window_reach(rolled)
+    info["initial_slough"] = slough
     return series, info, polygon, seeded_start, None
 
 
@@ -484,6 +519,10 @@ def _with_direct(details: dict[str, Any], info: dict[str, Any], polygon: np.ndar
     """The summary of a direct run: the direct numbers in the shared keys, the recycle's under "recycle"."""
     details["seeded_start_s"] = seeded_start
     details["window_m"] = {"polygon_m": polygon.tolist(), **info.pop("window")}
+    if details["window_m"].get("in_camera_quadrant") is False:
+        warnings.append("direct transport: no default window fits under the layer in chapter 4's camera quadrant "
+                        "for this surface; it lies on the downhill half of the surface instead (give --window-band-m "
+                        "to choose one)")
     details["recycle"] = {k: details[k] for k in ("cycle_time_s", "cycle_time", "blend_time", "rsd_blend_time",
                                                   "absolute_variance_blend_time", "percent_variance_blend_time",
                                                   "mixed_level", "peaks")}
@@ -500,6 +539,7 @@ def _with_direct(details: dict[str, Any], info: dict[str, Any], polygon: np.ndar
         "level_criterion": f"running variance < threshold and running mean within "
                            f"{100 * transport.LEVEL_TOLERANCE:g} % of the marker fraction"}
     details["direct_transport"]["window_reach"] = reach = info.get("window_reach")
+    details["direct_transport"]["initial_slough"] = info.get("initial_slough")
     details["marker_fraction"] = info["marker_fraction"]
     warnings.append(DIRECT_TRANSPORT_WARNING)
     if reach is not None and reach["window_streamlines_psi_fraction"] is None:
@@ -614,7 +654,7 @@ def simulate(drum: Drum, operation: Operation, material: Material, *,
     recycle_series = window = surface = None
     if o.transport != "recycle":
         direct_series, info, window, seeded, surface = _direct(
-            o, flow, material, half * o.series_dt_s, criterion if chosen == "avalanching" else None)
+            o, flow, material, half * o.series_dt_s, criterion, avalanching=chosen == "avalanching")
         if surface is not None:
             details["avalanche"] = {"surface_angle": info.pop("surface_angle"), **info.pop("avalanches")}
         _with_direct(details, info, window, o, seeded, warnings)

@@ -4,9 +4,10 @@ Three placements, each returning a DataFrame with :data:`TRACER_COLUMNS`
 (``tracer`` id, drum coordinates ``x_m``, ``y_m``, and ``weight``, the area in
 m^2 of bed cross-section the tracer represents):
 
-* :func:`corner_rectangle`: random tracers in the upper corner of the bed, a
-  rectangle from the middle of the free surface to its upper end whose part
-  inside the bed is 5 % of the bed area (figure 2-22, the experiments' marker);
+* :func:`corner_rectangle`: random tracers in the "upper right hand corner" of
+  the bed, a rectangle from the middle of the free surface to its lower end
+  whose part inside the bed is 5 % of the bed area (figure 2-22, the
+  experiments' marker);
 * :func:`from_table`: tracers from a table of positions (e.g. a density grid
   mapped from a video frame, figure 4-5), validated to lie inside the bed;
 * :func:`vertical_strip`: one tracer per ring of equal area between the
@@ -64,7 +65,8 @@ def _segment_area(u0: float, u1: float, radius_m: float) -> float:
 def corner_depth_m(geometry: BedGeometry, *, area_fraction: float = DEFAULT_AREA_FRACTION) -> float:
     """Depth d (m) of the corner rectangle whose part inside the bed is ``area_fraction`` of it.
 
-    In the surface frame the rectangle is ``-an <= x_s <= 0, 0 <= y_s <= d``;
+    In the surface frame the rectangle is ``-an <= x_s <= 0, 0 <= y_s <= d`` (its mirror image
+    about the middle, where :func:`corner_rectangle` puts it, has the same area inside the bed);
     the drum axis is at ``(-an, -h1)``, so the bed below the surface reaches
     ``y_max(x_s) = sqrt(r^2 - (x_s + an)^2) - h1``. The inside area
     ``A(d) = integral of min(d, y_max) dx_s`` increases from 0 to half the bed
@@ -95,12 +97,20 @@ def corner_rectangle(
     rng: np.random.Generator,
     area_fraction: float = DEFAULT_AREA_FRACTION,
 ) -> pd.DataFrame:
-    """Random tracers in the upper corner of the bed (figure 2-22, chapter 4).
+    """Random tracers in the corner of the bed where the layer leaves the surface (figure 2-22, chapter 4).
 
-    The rectangle runs along the surface from its middle (``x_s = -an``) to its
-    upper end (``x_s = 0``) and into the bed to the depth of
-    :func:`corner_depth_m`; tracers are uniform in its part inside the bed
-    (rejection sampling in vectorised batches) and share its area equally.
+    Chapter 2 places them "in the upper right hand corner of the bed in a
+    rectangular area that starts at the center of the free surface and stretches
+    a length of an to the bottom of the pile"; its frame has the surface's upper
+    end on the left (figure 2-3: the x axis's "origin at the uppermost left corner
+    of the bed"), so the right-hand corner is the downhill one, where, chapter 4
+    says, the markers were expected to "enter the elastic region relatively
+    instantaneous". In the surface frame the rectangle is
+    ``-2 an <= x_s <= -an`` (the middle to the lower end), into the bed to the
+    depth of :func:`corner_depth_m` (the bed is symmetric about the middle, so
+    that depth is the same as for the upper half); tracers are uniform in its
+    part inside the bed (rejection sampling in vectorised batches) and share its
+    area equally.
 
     Returns
     -------
@@ -114,7 +124,7 @@ def corner_rectangle(
     have = 0
     while have < n:
         batch = max(2 * (n - have), 64)
-        xs = rng.uniform(-an, 0.0, batch)
+        xs = rng.uniform(-2.0 * an, -an, batch)
         ys = rng.uniform(0.0, depth, batch)
         keep = (xs + an) ** 2 + (ys + h1) ** 2 < r * r
         xs_parts.append(xs[keep])

@@ -192,20 +192,29 @@ def diffuse_step(x_s: FloatArray, y_s: FloatArray, *, grid: DiffusivityGrid, flo
     return xn, yn
 
 
-def camera_view_span(flow: Any, *, samples: int = 2001) -> tuple[float, float]:
+def camera_view_span(flow: Any, *, depths_m: tuple[float, ...] = (0.0,), samples: int = 2001) -> tuple[float, float]:
     """The part of the free surface over the camera's view in chapter 4 (fractions from the upper end).
 
     The camcorder imaged only "the lower right corner" of the drum: the
-    calibration of chapter 4 maps x_c = 0..an and y_c = 0..-r, i.e. the quadrant
-    x >= 0, y <= 0 (mirrored for a clockwise drum). Returns (s0, s1), the
-    fractions of the surface chord, from its upper end, whose points lie in that
+    calibration of chapter 4 maps x_c = 0..an and y_c = 0..-r, the quadrant right
+    of and below the axis in the dissertation's frame. That frame has the
+    surface's upper end on the LEFT (figure 2-3: the x axis's "origin at the
+    uppermost left corner of the bed"; the calibration's reference point in view is
+    "the upper right hand corner of the material ... along the periphery", the
+    surface's lower end), so its lower right quadrant is the one below the axis on
+    the downhill side: x <= 0, y <= 0 for a counter-clockwise drum (whose upper end
+    is on the right), mirrored for a clockwise one. Returns (s0, s1), the
+    fractions of the surface chord, from its upper end, whose points at every depth
+    of ``depths_m`` below the surface (m; default the surface itself) lie in that
     quadrant; (0.25, 0.75) if none does (a surface that misses the quadrant).
     """
     s = np.linspace(0.0, 1.0, samples)
-    x, y = surface_to_drum(-2.0 * flow.geometry.an_m * s, np.zeros_like(s), geometry=flow.geometry,
-                           epsilon_rad=flow.epsilon_rad, direction=flow_direction(flow))
     mirror = 1.0 if flow.omega_rad_s > 0 else -1.0
-    seen = (mirror * x >= 0.0) & (y <= 0.0)
+    seen = np.ones(samples, dtype=bool)
+    for depth in depths_m:
+        x, y = surface_to_drum(-2.0 * flow.geometry.an_m * s, np.full(samples, float(depth)), geometry=flow.geometry,
+                               epsilon_rad=flow.epsilon_rad, direction=flow_direction(flow))
+        seen &= (mirror * x <= 0.0) & (y <= 0.0)
     if not seen.any():
         return 0.25, 0.75
     return float(s[seen].min()), float(s[seen].max())
@@ -231,26 +240,88 @@ def band_window_m(flow: Any, *, depth_m: float, thickness_m: float,
     return np.column_stack([x, y])
 
 
-def experiment_window_m(flow: Any) -> tuple[FloatArray, dict[str, float]]:
+#: The default window lies this much deeper than the layer above it (a margin, as model.advect.layer_band_m).
+WINDOW_LAYER_MARGIN = 1.05
+#: Candidate depths of the default window, as fractions of the thickest layer's band (finest first).
+_WINDOW_DEPTH_STEPS = 400
+
+
+def _view_span(flow: Any, depth_m: float, thickness_m: float, *, quadrant: bool = True) -> tuple[float, float] | None:
+    """Span (fractions from the LOWER end) of a band at ``depth_m`` that lies wholly in the camera's view
+    (``quadrant``; else anywhere on the downhill half) and inside the drum, or None if there is none."""
+    g = flow.geometry
+    u0, u1 = camera_view_span(flow, depths_m=(depth_m, depth_m + thickness_m)) if quadrant else (0.5, 1.0)
+    if quadrant and (u0, u1) == (0.25, 0.75):  # camera_view_span's "none seen"
+        return None
+    # the band's deepest edge, at h1 + depth + thickness from the axis, meets the wall where
+    # |x_s + an| = sqrt(R^2 - (h1 + depth + thickness)^2): from the lower end s = (1 - that / an) / 2
+    reach = g.radius_m**2 - (g.h1_m + depth_m + thickness_m) ** 2
+    if not reach > 0:
+        return None
+    inside = 0.5 * (1.0 - min(math.sqrt(reach) / g.an_m, 1.0))
+    span = (max(1.0 - u1, inside), min(1.0 - u0, 1.0 - inside))
+    return span if span[0] < span[1] else None
+
+
+def experiment_window_m(flow: Any, *, steepest_surface_rad: float | None = None) -> tuple[FloatArray, dict[str, float]]:
     """The default window, like chapter 3's figure 3-3, and the numbers that define it.
 
     The text fixes its shape and place but gives no dimensions: it "runs parallel
     and slightly below the free surface to avoid the fast moving particles in the
-    plastic region" and lies in the camera's view (:func:`camera_view_span`).
-    Built here as: depth = the model's thickest layer + 5 %
-    (:func:`model.advect.layer_band_m`, so the window is in the rigid bed just
-    under the layer), thickness = 10 % of the half surface length an (not in the
-    dissertation: a choice), span = the surface over the camera's view.
-    Returns the polygon and {"depth_m", "thickness_m", "span_from_lower_end"}.
+    plastic region" and lies in the camera's view (:func:`camera_view_span`: the
+    quadrant below the axis on the downhill side). Built here as a band parallel to
+    the surface, wholly in that quadrant and inside the drum, whose depth is the
+    least for which it lies under the layer over its whole span (5 % deeper than
+    the thickest layer there, :data:`WINDOW_LAYER_MARGIN`): the band sits "slightly
+    below" the layer it looks at. Its thickness is 10 % of the half surface length
+    an (not in the dissertation: a choice). Where no such band fits in the quadrant
+    (a steep surface of another drum or material), the band lies on the downhill half
+    of the surface instead (``in_camera_quadrant`` false, and a logged warning).
+    ``steepest_surface_rad``: for a surface
+    that swings (the avalanching regime's sawtooth, the window drawn on its mean
+    surface), the band must also lie under the surface at this steepest angle,
+    which on the downhill side is the lowest. Raises ValueError when no such band
+    exists (give ``--window-band-m``).
+    Returns the polygon and {"depth_m", "thickness_m", "span_s0", "span_s1", "in_camera_quadrant"}.
     """
     from model.advect import layer_band_m
 
-    depth = layer_band_m(flow)
-    thickness = 0.1 * flow.geometry.an_m
-    u0, u1 = camera_view_span(flow)
-    span = (1.0 - u1, 1.0 - u0)
+    g = flow.geometry
+    thickness = 0.1 * g.an_m
+    deepest = layer_band_m(flow)
+    chosen: tuple[float, tuple[float, float]] | None = None
+    in_view = True
+    top = 1.0 if steepest_surface_rad is None else 2.0  # a swinging surface may need a deeper band
+    candidates = [(q, float(d)) for q in (True, False)
+                  for d in deepest * np.linspace(top / _WINDOW_DEPTH_STEPS, top, _WINDOW_DEPTH_STEPS)]
+    for quadrant, depth in candidates:
+        if chosen is not None:
+            break
+        span = _view_span(flow, depth, thickness, quadrant=quadrant)
+        if span is None:
+            continue
+        s = np.linspace(span[0], span[1], 201)
+        layer = float(np.max(np.asarray(flow.thickness(-2.0 * g.an_m * (1.0 - s)), dtype=float), initial=0.0))
+        if WINDOW_LAYER_MARGIN * layer > depth:
+            continue
+        if steepest_surface_rad is not None:
+            corners = band_window_m(flow, depth_m=float(depth), thickness_m=thickness, span=span)
+            _, under = drum_to_surface(corners[:, 0], corners[:, 1], geometry=g, epsilon_rad=steepest_surface_rad,
+                                       direction=flow_direction(flow))
+            if not (under > 0).all():
+                continue
+        chosen = (depth, span)
+        in_view = quadrant
+    if chosen is None:
+        raise ValueError("no default window fits under the layer in the camera's view inside the bed: "
+                         "give --window-band-m")
+    depth, span = chosen
+    if not in_view:
+        logger.warning("default window: no band under the layer fits in the camera's quadrant of chapter 4 for "
+                       "this surface; it lies on the downhill half of the surface instead")
     polygon = band_window_m(flow, depth_m=depth, thickness_m=thickness, span=span)
-    return polygon, {"depth_m": depth, "thickness_m": thickness, "span_s0": span[0], "span_s1": span[1]}
+    return polygon, {"depth_m": depth, "thickness_m": thickness, "span_s0": span[0], "span_s1": span[1],
+                     "in_camera_quadrant": in_view}
 
 
 def place_on_bed(markers: pd.DataFrame, flow: Any, *, surface_angle_rad: float | None = None) -> pd.DataFrame:

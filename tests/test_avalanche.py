@@ -159,3 +159,55 @@ def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="leaves the bed"):
         avalanche.avalanche_transport(markers, geometry, window_polygon_m=[[-0.06, 0.04], [-0.05, 0.04], [-0.06, 0.05]],
                                       duration_s=1.0, **kw)
+
+
+@pytest.mark.parametrize("direction", ["ccw", "cw"])
+def test_initial_slough_buries_the_downhill_markers_by_the_deposit_and_turns_back_to_failure(direction):
+    """The start-up slough: U fills L, then the rigid turn by theta_f - theta_s. A marker on the downhill
+    side, below the failure chord, does not move in the avalanche, so after the turn its depth under the
+    (again failure-angle) surface is its depth under the rest chord: deeper by the deposit's thickness."""
+    from model.bed import drum_to_surface
+
+    geometry = _geometry(1.0 / 3.0)
+    ts, tf = math.radians(31.0), math.radians(41.0)
+    omega = 0.48 if direction == "ccw" else -0.48
+    rng = np.random.default_rng(3)
+    pts = _uniform_in(lambda x, y: in_bed(x, y, geometry=geometry, epsilon_rad=tf, direction=direction), 6000, rng)
+    markers = pd.DataFrame({"tracer": np.arange(len(pts)), "x_m": pts[:, 0], "y_m": pts[:, 1],
+                            "weight": np.full(len(pts), 1e-6)})
+    result = avalanche.initial_slough(markers, geometry, omega_rad_s=omega, rest_angle_rad=ts, failure_angle_rad=tf,
+                                      rng=np.random.default_rng(4))
+    after = result.markers
+    assert_allclose(after["weight"], markers["weight"])                     # tracer area is kept
+    assert_allclose(math.degrees(result.turn_rad), math.copysign(10.0, omega), rtol=1e-9)
+    x1, y1 = after["x_m"].to_numpy(), after["y_m"].to_numpy()
+    assert in_bed(x1, y1, geometry=geometry, epsilon_rad=tf, direction=direction).all()
+    # U is the share of the bed between the chords on the uphill side
+    assert_allclose(result.moved_share, result.wedge.area_m2 / geometry.area_m2, rtol=0.05)
+    # unmoved markers: depth under the surface after = depth under the rest chord before
+    xs_f, ys_f = drum_to_surface(pts[:, 0], pts[:, 1], geometry=geometry, epsilon_rad=tf, direction=direction)
+    _, ys_s = drum_to_surface(pts[:, 0], pts[:, 1], geometry=geometry, epsilon_rad=ts, direction=direction)
+    _, ys_after = drum_to_surface(x1, y1, geometry=geometry, epsilon_rad=tf, direction=direction)
+    mirror = 1.0 if direction == "ccw" else -1.0
+    moved = avalanche.Wedge.in_upper(result.wedge, mirror * pts[:, 0], pts[:, 1])
+    assert_allclose(ys_after[~moved], ys_s[~moved], atol=1e-12)
+    # the markers just under the surface on the downhill side are now under the deposit: deeper by the
+    # distance between the chords there, (distance from the crossing) * sin(dtheta) to first order
+    offset = xs_f + geometry.an_m + geometry.h1_m * math.tan(0.5 * (tf - ts))   # along the chord from the crossing
+    shallow = ~moved & (ys_f < 0.003) & (offset < -0.02)
+    assert shallow.sum() > 50
+    assert (ys_after[shallow] > ys_f[shallow]).all()
+    assert_allclose(ys_after[shallow] - ys_f[shallow], -offset[shallow] * math.sin(tf - ts), atol=0.0015)
+    downhill = ~moved & (offset < 0)
+    assert_allclose(result.buried_share, (~moved & (ys_s > ys_f)).mean(), atol=1e-12)
+    # the moved ones land in L (above the failure chord on the downhill side), then turn with the bed
+    assert (ys_after[moved] < ys_after[downhill].max()).all()
+
+
+def test_initial_slough_without_cohesion_changes_nothing():
+    geometry = _geometry(1.0 / 3.0)
+    markers = pd.DataFrame({"tracer": [0, 1], "x_m": [0.0, -0.02], "y_m": [-0.09, -0.05], "weight": [1e-6, 1e-6]})
+    result = avalanche.initial_slough(markers, geometry, omega_rad_s=0.48, rest_angle_rad=math.radians(31.0),
+                                      failure_angle_rad=math.radians(31.0), rng=np.random.default_rng(0))
+    assert result.wedge is None and result.turn_rad == 0.0 and result.to_json()["applied"] is False
+    pd.testing.assert_frame_equal(result.markers, markers)

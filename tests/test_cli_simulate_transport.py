@@ -44,12 +44,35 @@ def test_direct_reports_window_and_clock(direct15):
     assert isinstance(summary["warnings"], list)
     assert DIRECT_TRANSPORT_WARNING in summary["warnings"]
     assert "experimental" in DIRECT_TRANSPORT_WARNING and "\n" not in DIRECT_TRANSPORT_WARNING
-    # the preset's corner markers ride none of the default window's streamlines (model.reach): said so
+    # the default window lies on the downhill side under the layer, on the streamlines the corner markers
+    # ride after the start-up slough (model.reach), and the slough's numbers are reported
+    reach = summary["direct_transport"]["window_reach"]
+    assert reach["marker_share_on_window_streamlines"] > 0.9
+    assert not any(w.startswith("direct transport: no marker rides") for w in summary["warnings"])
+    slough = summary["direct_transport"]["initial_slough"]
+    assert slough["applied"] and slough["buried_share"] > 0.9 and slough["moved_share"] < 0.01
+    assert_allclose(slough["turn_deg"], summary["regime_criterion"]["delta_angle_deg"], rtol=1e-6)
+
+
+def test_direct_warns_when_no_marker_can_reach_the_window(tmp_path):
+    # a band under the middle of the layer lies on the short streamlines round the eye of the circulation,
+    # which the corner markers never ride: only diffusion brings them there, and the summary says so
+    out = tmp_path / "middle"
+    assert main(["simulate", "--preset", "oil-0.15", *FAST, "--window-band-m", "0.02,0.0095",
+                 "--window-span", "0.45,0.6", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
     reach = summary["direct_transport"]["window_reach"]
     assert reach["marker_share_on_window_streamlines"] == 0.0
     assert reach["marker_streamlines_psi_fraction_5_95"][1] < reach["window_streamlines_psi_fraction"][0]
     assert any(w.startswith("direct transport: no marker rides a streamline through the window")
                for w in summary["warnings"])
+
+
+def test_no_initial_slough_keeps_the_corner_at_the_failure_angle(tmp_path):
+    out = tmp_path / "plain"
+    assert main(["simulate", "--preset", "oil-0.15", *FAST, "--no-initial-slough", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["direct_transport"]["initial_slough"] is None
 
 
 def test_recycle_is_the_default_and_carries_no_direct_warning(tmp_path):

@@ -103,6 +103,17 @@ def test_the_demonstration_numbers_are_current():
         demonstration.TARGET.read_text(), "docs/validation.md is stale: run python tools/demonstration.py"
 
 
+def test_the_regime_presets_table_is_what_the_script_gives():
+    """docs/model-regime.md's results table: its avalanching row rerun by tools/regime_presets.py (a few
+    seconds; `python tools/regime_presets.py --write` regenerates the whole table, about 30 s)."""
+    tool = load_tool("regime_presets")
+    text = (ROOT / "docs" / "model-regime.md").read_text()
+    block = text[text.index(tool.START):text.index(tool.END)]
+    assert tool.HEADER in block
+    assert len([line for line in block.splitlines() if line.startswith("| ")]) == 2 + 4 + 1
+    assert tool.row("oil-0.27") in block.splitlines()
+
+
 @pytest.mark.slow
 def test_the_chapter4_table_is_what_the_script_gives():
     """One row of docs/validation.md's chapter-4 table, rerun by tools/chapter4.py (the whole table

@@ -38,6 +38,7 @@ def test_the_doc_table_row_of_the_other_drum_is_what_the_tool_prints():
 def test_the_doc_table_row_for_oil_0_15_is_what_the_tool_prints(model):
     tool = _tool()
     rows = _doc_rows()
-    assert len(rows) == 15  # 4 presets x 2 placements (parabolic) + 3 x 2 (characteristics: c > 0) + 1 other drum
+    # 4 presets x 2 placements (parabolic) + 3 x 2 (characteristics: c > 0) + 2 without the slough + 1 other drum
+    assert len(rows) == 17
     printed = {_key(line): line.strip() for line in tool.table_rows(["oil-0.15"], model=model)}
     assert printed[(model, "corner", "oil-0.15")] == rows[(model, "corner", "oil-0.15")]

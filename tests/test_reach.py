@@ -15,11 +15,19 @@ from model.reach import window_reach
 from model.streamline import streamline_map
 
 
-def _setup(model: str, preset: str = "oil-0.10"):
+def _middle_band(flow):
+    """A band under the middle of the layer (depth and thickness of the default window, the span round
+    the middle): its streamlines are the short ones round the eye, well inside the bed's range."""
+    polygon, numbers = transport.experiment_window_m(flow)
+    return transport.band_window_m(flow, depth_m=numbers["depth_m"], thickness_m=numbers["thickness_m"],
+                                   span=(0.38, 0.66))
+
+
+def _setup(model: str, preset: str = "oil-0.10", *, default_window: bool = False):
     p = get_preset(preset)
     flow = build_flow_field(model, drum=p.drum, operation=p.operation, material=p.material)
     sm = streamline_map(flow)
-    polygon, _ = transport.experiment_window_m(flow)
+    polygon = transport.experiment_window_m(flow)[0] if default_window else _middle_band(flow)
     return flow, sm, polygon, sm.window_table(polygon)
 
 
@@ -73,14 +81,36 @@ def test_markers_inside_the_window_all_reach_it_and_the_weights_count():
     assert psi_lo < 0.01
 
 
-def test_the_corner_markers_ride_no_streamline_of_the_default_window_in_the_parabolic_model():
-    """The explanation docs/model-transport.md gives for the empty window, as a number."""
+def test_the_corner_markers_ride_no_streamline_of_a_band_under_the_middle_of_the_layer():
+    """Why the old default window (under the middle) stayed empty, as a number (docs/model-transport.md)."""
     flow, sm, _, table = _setup("parabolic")
     corner = tracers.corner_rectangle(4000, geometry=flow.geometry, epsilon_rad=flow.epsilon_rad,
                                       direction=flow.direction, rng=np.random.default_rng(0))
     reach = window_reach(sm, table, x_m=corner["x_m"], y_m=corner["y_m"], weights=corner["weight"])
     assert reach.marker_share == 0.0
     assert reach.marker_psi[1] < reach.window_psi[0]  # the markers' streamlines lie outside the window's
+
+
+@pytest.mark.parametrize("model, least", [("parabolic", 0.9), ("characteristics", 0.6)])
+def test_after_the_slough_the_corner_markers_ride_the_default_window_streamlines(model, least):
+    """The default window (downhill, just under the layer) lies on the outer streamlines the corner markers
+    ride; the start-up slough buries them, spreading them onto inner streamlines too (measured 2026-12-17:
+    parabolic 1.00 -> 1.00, characteristics 0.98 -> 0.76 on the window's streamlines; psi 95th percentile
+    0.37 -> 0.73 and 0.71 -> 0.97)."""
+    from model import avalanche, regime
+
+    flow, sm, _, table = _setup(model, default_window=True)
+    p = get_preset("oil-0.10")
+    crit = regime.regime_criterion(p.drum, p.operation, p.material)
+    corner = tracers.corner_rectangle(4000, geometry=flow.geometry, epsilon_rad=flow.epsilon_rad,
+                                      direction=flow.direction, rng=np.random.default_rng(0))
+    after = avalanche.initial_slough(corner, flow.geometry, omega_rad_s=flow.omega_rad_s,
+                                     rest_angle_rad=crit.rest_angle_rad, failure_angle_rad=flow.epsilon_rad,
+                                     rng=np.random.default_rng(1)).markers
+    before = window_reach(sm, table, x_m=corner["x_m"], y_m=corner["y_m"], weights=corner["weight"])
+    reach = window_reach(sm, table, x_m=after["x_m"], y_m=after["y_m"], weights=after["weight"])
+    assert before.marker_share > 0.95 and reach.marker_share > least
+    assert reach.marker_psi[1] > 1.3 * before.marker_psi[1]
 
 
 def test_window_reach_refuses_no_markers():

@@ -35,7 +35,9 @@ class ParabolaLayer:
 
 
 @pytest.mark.parametrize("direction", ["ccw", "cw"])
-def test_corner_rectangle_is_five_percent_of_the_bed_in_its_upper_half(direction):
+def test_corner_rectangle_is_five_percent_of_the_bed_in_its_downhill_half(direction):
+    # chapter 2: "starts at the center of the free surface and stretches a length of an to the
+    # bottom of the pile" (the dissertation's figures have the surface's upper end on the left)
     rng = np.random.default_rng(1)
     table = tracers.corner_rectangle(20000, geometry=GEOMETRY, epsilon_rad=EPSILON, direction=direction, rng=rng)
     assert list(table.columns) == list(tracers.TRACER_COLUMNS)
@@ -45,9 +47,13 @@ def test_corner_rectangle_is_five_percent_of_the_bed_in_its_upper_half(direction
     assert in_bed(x, y, geometry=GEOMETRY, epsilon_rad=EPSILON, direction=direction).all()
     xs, ys = drum_to_surface(x, y, geometry=GEOMETRY, epsilon_rad=EPSILON, direction=direction)
     depth = tracers.corner_depth_m(GEOMETRY)
-    assert xs.min() >= -GEOMETRY.an_m and xs.max() <= 0 and ys.max() <= depth
-    # upper end on the right for ccw, on the left for cw
-    assert (np.sign(x.mean()) > 0) == (direction == "ccw")
+    assert xs.min() >= -2 * GEOMETRY.an_m and xs.max() <= -GEOMETRY.an_m and ys.max() <= depth
+    # it fills the half: tracers reach both the middle and the lower end
+    assert xs.max() > -1.02 * GEOMETRY.an_m and xs.min() < -1.9 * GEOMETRY.an_m
+    # the upper end is on the right for ccw, on the left for cw: the markers are on the other side
+    assert (np.sign(x.mean()) > 0) == (direction == "cw")
+    # and below the axis's height on average (the surface descends to them)
+    assert y.mean() < 0
 
 
 def test_corner_depth_gives_the_requested_area_by_monte_carlo():

@@ -110,8 +110,17 @@ def test_experiment_window_lies_under_the_layer_in_the_camera_quadrant():
     _, ys = drum_to_surface(polygon[:, 0], polygon[:, 1], geometry=flow.geometry, epsilon_rad=flow.epsilon_rad,
                             direction=flow.direction)
     assert ys.min() == pytest.approx(numbers["depth_m"])
-    assert numbers["depth_m"] > flow.delta0_m  # below the flowing layer
-    assert (polygon[:, 0] >= -1e-12).all() and (polygon[:, 1] <= 1e-12).all()
+    # below the flowing layer over its whole span, and only just ("slightly below the free surface")
+    s = np.linspace(numbers["span_s0"], numbers["span_s1"], 301)
+    layer = flow.thickness(-2 * flow.geometry.an_m * (1 - s))
+    assert numbers["depth_m"] >= transport.WINDOW_LAYER_MARGIN * layer.max() - 1e-12
+    assert numbers["depth_m"] < 1.1 * transport.WINDOW_LAYER_MARGIN * layer.max()
+    # the camera's quadrant, below the axis on the downhill side (x <= 0 for this ccw drum, whose upper end is
+    # on the right), and on the lower part of the surface
+    assert flow.omega_rad_s > 0
+    assert (polygon[:, 0] <= 1e-12).all() and (polygon[:, 1] <= 1e-12).all()
+    assert 0.0 < numbers["span_s0"] < numbers["span_s1"] < 0.5
+    assert numbers["in_camera_quadrant"] is True
     area = transport.window_bed_area_m2(polygon, flow)
     assert_allclose(area, advect.polygon_area_m2(polygon), rtol=0.01)  # wholly inside the bed
 
@@ -175,3 +184,26 @@ def test_resolve_setup_overrides_and_names_missing_options():
                                               bulk_density_kg_m3=1500, phi_deg=30, cohesion_pa=0)
     assert material.wall_friction_rad == pytest.approx(math.radians(30))
     assert isinstance(operation, Operation)
+
+
+def test_experiment_window_of_a_swinging_steep_surface_stays_under_it_or_leaves_the_quadrant_saying_so():
+    """An avalanching bed's window is drawn on the mean surface and must lie under the steepest one too;
+    where no band fits in the camera's quadrant it lies on the downhill half (flagged)."""
+    import dataclasses
+    import math
+
+    preset = get_preset("oil-0.27")
+    flow = build_flow_field("parabolic", drum=preset.drum, operation=preset.operation, material=preset.material)
+    steep = flow.epsilon_rad
+    mean = dataclasses.replace(flow, epsilon_rad=steep - math.radians(8.0))
+    polygon, numbers = transport.experiment_window_m(mean, steepest_surface_rad=steep)
+    for angle in (mean.epsilon_rad, steep):
+        _, under = drum_to_surface(polygon[:, 0], polygon[:, 1], geometry=flow.geometry, epsilon_rad=angle,
+                                   direction=flow.direction)
+        assert (under > 0).all()
+    very = dataclasses.replace(flow, epsilon_rad=math.radians(72.0))
+    polygon, numbers = transport.experiment_window_m(very)
+    assert numbers["in_camera_quadrant"] is False
+    xs, _ = drum_to_surface(polygon[:, 0], polygon[:, 1], geometry=flow.geometry, epsilon_rad=very.epsilon_rad,
+                            direction=flow.direction)
+    assert (xs <= -flow.geometry.an_m + 1e-9).all()   # on the downhill half

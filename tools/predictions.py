@@ -14,10 +14,11 @@ import argparse
 
 import numpy as np
 
-from model import rtd, tracers, transport
+from model import regime, rtd, tracers, transport
 from model.flow import build_flow_field
 from model.params import PRESETS, get_preset, resolve_setup
 from model.reach import window_reach
+from model.simulation import corner_markers
 from model.streamline import streamline_map
 
 #: Chapter 4 (figure 4-11 text): 35 s at 0.10 % oil and ~29 s at 0.15 %, variance < 3 %.
@@ -44,6 +45,8 @@ def setup(name: str):
     return preset.drum, preset.operation, preset.material
 
 
+#: The corner markers without the start-up slough (``simulate --no-initial-slough``), for comparison.
+NO_SLOUGH = "corner, no slough"
 #: Rows of the table: (flow model, marker placement). The characteristics model has no
 #: plastic region without cohesion, so it has no oil-0.00 row.
 CASES = (("parabolic", "corner"), ("parabolic", "strip"), ("characteristics", "corner"),
@@ -54,15 +57,18 @@ def prediction(name: str, *, n_tracers: int = N_TRACERS, model: str = "parabolic
                placement: str = "corner") -> dict:
     """Blend time and the window's numbers for one preset, direct transport with its defaults.
 
-    ``placement``: "corner" (the experiment's and the dissertation's first set: the upper
-    corner of the bed, 5 %) or "strip" (its third set: a sector through the bed at the finish line).
+    ``placement``: "corner" (the experiment's and the dissertation's first set: the downhill
+    corner of the bed, 5 %, after the start-up slough) or "strip" (its third set: a sector through
+    the bed at the finish line). Every row runs the rolling transport (oil-0.27's avalanching
+    regime is in docs/model-regime.md).
     """
     drum, operation, material = setup(name)
     flow = build_flow_field(model, drum=drum, operation=operation, material=material)
     rng = np.random.default_rng(SEED)
-    if placement == "corner":
-        markers = tracers.corner_rectangle(n_tracers, geometry=flow.geometry, epsilon_rad=flow.epsilon_rad,
-                                           direction=flow.direction, rng=rng)
+    if placement in ("corner", NO_SLOUGH):
+        # the experiment's start: the corner markers go through the start-up slough (as `simulate` does)
+        criterion = regime.regime_criterion(drum, operation, material)
+        markers, _ = corner_markers(flow, criterion, n_tracers, rng=rng, initial_slough=placement == "corner")
     else:
         markers = tracers.finish_sector(n_tracers, flow=flow, rng=rng)
     polygon, _ = transport.experiment_window_m(flow)
@@ -118,6 +124,7 @@ def table(*, n_tracers: int = N_TRACERS) -> str:
     for model, placement in CASES:
         names = [n for n in sorted(PRESETS) if model == "parabolic" or get_preset(n).material.cohesion_pa > 0]
         rows += table_rows(names, n_tracers=n_tracers, model=model, placement=placement)
+    rows += table_rows(["oil-0.10", "oil-0.15"], n_tracers=n_tracers, model="parabolic", placement=NO_SLOUGH)
     rows += table_rows([OTHER_DRUM], n_tracers=n_tracers, model="parabolic", placement="strip")
     return "\n".join(rows)
 

@@ -66,6 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      help="window DEPTH below the model's free surface, THICKNESS deep (m)")
     tra.add_argument("--window-span", metavar="S0,S1",
                      help="with --window-band-m: fractions of the surface chord from its lower end (default 0.25,0.75)")
+    tra.add_argument("--no-initial-slough", dest="initial_slough", action="store_false",
+                     help="corner markers start at the failure angle as in the dissertation's simulations, without "
+                     "the start-up failure of a bed started from a horizontal surface (chapter 4; default: with it)")
     tra.add_argument("--start-s", type=validation.nonnegative_float, metavar="S",
                      help="clock time of the seeded tracers (default: time_s of seed.json beside --tracers FILE)")
     reg = parser.add_argument_group("regime (model.regime, model.avalanche; docs/model-regime.md)")
@@ -156,7 +159,7 @@ def options_from_args(args: argparse.Namespace):
         direct_tracers=args.direct_tracers, window_polygon_m=_window_in_drum_m(args.window, args.calibration),
         window_files=() if args.window is None else (args.window, args.calibration),
         window_band_m=band, window_span=span, start_s=args.start_s, regime=args.regime,
-        avalanche_mixing=args.avalanche_mixing,
+        avalanche_mixing=args.avalanche_mixing, initial_slough=args.initial_slough,
     )
 
 

@@ -5,15 +5,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from model import tracers, transport
+from model import regime, tracers, transport
 from model.flow import build_flow_field
 from model.params import get_preset
+from model.simulation import corner_markers
+
+PLACEMENTS = ["strip", "corner"]
 
 
-def _blend_time(n: int, dt_s: float) -> float:
+def _blend_time(n: int, dt_s: float, placement: str = "strip") -> float:
     preset = get_preset("oil-0.15")
     flow = build_flow_field("parabolic", drum=preset.drum, operation=preset.operation, material=preset.material)
-    markers = tracers.finish_sector(n, flow=flow, rng=np.random.default_rng(0))
+    if placement == "strip":
+        markers = tracers.finish_sector(n, flow=flow, rng=np.random.default_rng(0))
+    else:  # the experiment's markers after the start-up slough, as simulate places them
+        criterion = regime.regime_criterion(preset.drum, preset.operation, preset.material)
+        markers, _ = corner_markers(flow, criterion, n, rng=np.random.default_rng(0))
     polygon, _ = transport.experiment_window_m(flow)
     _, info, _ = transport.direct_blend(markers, flow, window_polygon_m=polygon, duration_s=60.0,
                                         rng=np.random.default_rng(1), grain_diameter_m=preset.material.grain_diameter_m,
@@ -24,12 +31,15 @@ def _blend_time(n: int, dt_s: float) -> float:
 
 
 @pytest.mark.slow
-def test_blend_time_converges_in_tracer_count():
-    assert abs(_blend_time(8000, transport.DEFAULT_DT_S) / _blend_time(2000, transport.DEFAULT_DT_S) - 1.0) < 0.05
+@pytest.mark.parametrize("placement", PLACEMENTS)
+def test_blend_time_converges_in_tracer_count(placement):
+    dt = transport.DEFAULT_DT_S
+    assert abs(_blend_time(8000, dt, placement) / _blend_time(2000, dt, placement) - 1.0) < 0.05
 
 
 @pytest.mark.slow
-def test_blend_time_converges_in_time_step():
+@pytest.mark.parametrize("placement", PLACEMENTS)
+def test_blend_time_converges_in_time_step(placement):
     # the advection is exact (model.streamline); dt is the random walk's step only
     dt = transport.DEFAULT_DT_S
-    assert abs(_blend_time(2000, 0.5 * dt) / _blend_time(2000, dt) - 1.0) < 0.05
+    assert abs(_blend_time(2000, 0.5 * dt, placement) / _blend_time(2000, dt, placement) - 1.0) < 0.05

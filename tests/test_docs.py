@@ -110,7 +110,7 @@ def test_the_regime_presets_table_is_what_the_script_gives():
     text = (ROOT / "docs" / "model-regime.md").read_text()
     block = text[text.index(tool.START):text.index(tool.END)]
     assert tool.HEADER in block
-    assert len([line for line in block.splitlines() if line.startswith("| ")]) == 2 + 4 + 1
+    assert len([line for line in block.splitlines() if line.startswith("| ")]) == 1 + 4 + 1  # header, presets, plug
     assert tool.row("oil-0.27") in block.splitlines()
 
 

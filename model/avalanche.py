@@ -32,12 +32,14 @@ duration, kept inside the deposited wedge (a Metropolis step with a uniform
 target: a move that would leave L is not made, which keeps a uniform
 distribution uniform). The cohesive slab slides on its slip plane rather than
 shearing through its depth (chapter 4 on 0.27 % oil: "forced to slide down
-with little or no blending occurring from within the cascades"), so no other
-redistribution inside the wedge is modelled in that limit ("plug"). The
-default ("wedge") is Metcalfe et al.'s other limit: the avalanche's shear strain
-(gamma_dot T ~ 9 for the presets) spreads the wedge's grains along the slope
-over more than its own length, so each grain of U lands anywhere in L with
-uniform probability (area preserving in distribution).
+with little or no blending occurring from within the cascades"; the duration T
+of :mod:`model.regime` is that of such a sliding block), so no other
+redistribution inside the wedge is modelled in that limit ("plug", the
+default, :data:`DEFAULT_MIXING`). The other limit ("wedge") is Metcalfe et al.'s
+for dry beads: a shear distributed through the layer's depth (gamma_dot T ~ 9
+for the presets if it were) spreads the wedge's grains along the slope over more
+than its own length, so each grain of U lands anywhere in L with uniform
+probability (area preserving in distribution).
 
 Frames: drum coordinates as everywhere (``model.bed``); the computations are
 done for a counter-clockwise drum and mirrored (x -> -x) for a clockwise one.
@@ -67,6 +69,9 @@ Direction = Literal["ccw", "cw"]
 Mixing = Literal["plug", "wedge"]
 #: Choices of the redistribution inside the wedge (:func:`avalanche_step`).
 MIXING_CHOICES = ("plug", "wedge")
+#: The default: the slab slides intact, as chapter 4 describes the cascades of the cohesive (0.27 % oil)
+#: sand and as the sliding block of model.regime's avalanche duration assumes.
+DEFAULT_MIXING: Mixing = "plug"
 
 #: Columns of :attr:`AvalancheTransport.counts` (as :data:`model.transport.COUNT_COLUMNS`, plus the surface).
 COUNT_COLUMNS = ("time_s", "inside_weight_m2", "concentration", "window_bed_area_m2", "surface_angle_rad")
@@ -206,16 +211,15 @@ def exchange(x_m: npt.ArrayLike, y_m: npt.ArrayLike, wedge: Wedge) -> tuple[Floa
 
 def avalanche_step(x_m: npt.ArrayLike, y_m: npt.ArrayLike, wedge: Wedge, *, direction: Direction,
                    diffusivity_m2_s: float, avalanche_time_s: float, rng: np.random.Generator,
-                   mixing: Mixing = "wedge") -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+                   mixing: Mixing = DEFAULT_MIXING) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
     """One avalanche on tracers in drum coordinates: U -> L, then diffusion inside L.
 
-    ``mixing`` "wedge" (default): Metcalfe et al.'s mixed-wedge limit, the
-    wedge's grains redistributed over the whole deposit by the avalanche's shear
-    (its strain gamma_dot T, :class:`model.regime.RegimeCriterion`, is about 9 for
-    the presets: the shear displacement across the layer exceeds the wedge's
-    length): each tracer of U lands at a point uniform in L. "plug": the other
-    limit, the slab sliding without internal rearrangement: the exchange map, then
-    the random walk of variance 2 D T per coordinate (a step leaving L is not made). Returns (x, y, moved), new arrays and the mask of
+    ``mixing`` "plug" (default, :data:`DEFAULT_MIXING`): the slab sliding without
+    internal rearrangement: the exchange map, then the random walk of variance
+    2 D T per coordinate (a step leaving L is not made). "wedge": Metcalfe et al.'s
+    mixed-wedge limit, the wedge's grains redistributed over the whole deposit by
+    a shear distributed through its depth: each tracer of U lands at a point
+    uniform in L. Returns (x, y, moved), new arrays and the mask of
     the tracers that were in U.
     """
     if mixing not in MIXING_CHOICES:
@@ -268,7 +272,7 @@ class InitialSlough:
 
 
 def initial_slough(markers: pd.DataFrame, geometry: BedGeometry, *, omega_rad_s: float, rest_angle_rad: float,
-                   failure_angle_rad: float, rng: np.random.Generator, mixing: Mixing = "wedge") -> InitialSlough:
+                   failure_angle_rad: float, rng: np.random.Generator, mixing: Mixing = DEFAULT_MIXING) -> InitialSlough:
     """The start-up failure of a bed started from a horizontal surface (chapter 4), before rolling.
 
     The experiment starts with a horizontal surface; the bed turns rigidly to the
@@ -381,7 +385,7 @@ def avalanche_transport(
     rng: np.random.Generator,
     series_dt_s: float = 1.0 / 30.0,
     start_s: float = 0.0,
-    mixing: Mixing = "wedge",
+    mixing: Mixing = DEFAULT_MIXING,
 ) -> AvalancheTransport:
     """Follow marker tracers through rigid rotation and discrete avalanches; count them in a window.
 
@@ -506,7 +510,7 @@ def avalanche_blend(markers: pd.DataFrame, flow: Any, *, rest_angle_rad: float, 
                     avalanche_time_s: float, shear_rate_1_s: float, grain_diameter_m: float,
                     window_polygon_m: npt.ArrayLike, duration_s: float, rng: np.random.Generator,
                     half_window_s: float, diffusion_coefficient: float = DEFAULT_DIFFUSION_COEFFICIENT,
-                    series_dt_s: float = 1.0 / 30.0, start_s: float = 0.0, mixing: Mixing = "wedge"
+                    series_dt_s: float = 1.0 / 30.0, start_s: float = 0.0, mixing: Mixing = DEFAULT_MIXING
                     ) -> tuple[pd.DataFrame, dict[str, Any], AvalancheTransport]:
     """:func:`avalanche_transport`, then the experiment's metrics, as :func:`model.transport.direct_blend`.
 
@@ -540,7 +544,7 @@ def avalanche_blend(markers: pd.DataFrame, flow: Any, *, rest_angle_rad: float, 
 
 
 __all__ = [
-    "COUNT_COLUMNS", "AVALANCHE_COLUMNS", "MIXING_CHOICES", "Mixing", "Wedge", "wedge_geometry", "wedge_point",
+    "COUNT_COLUMNS", "AVALANCHE_COLUMNS", "MIXING_CHOICES", "DEFAULT_MIXING", "Mixing", "Wedge", "wedge_geometry", "wedge_point",
     "exchange", "avalanche_step",
     "surface_angle_series", "AvalancheTransport", "avalanche_transport", "sawtooth_summary",
     "mean_surface_flow", "avalanche_blend", "InitialSlough", "initial_slough",

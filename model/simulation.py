@@ -124,9 +124,10 @@ class SimulateOptions:
         criterion is reported in every summary. An avalanching direct/both run uses the rigid
         turns and avalanches of :mod:`model.avalanche`; the recycle has no avalanche mechanism
         (a warning says so). docs/model-regime.md.
-    avalanche_mixing : "wedge" or "plug"
-        Inside an avalanche's wedge: wedge (Metcalfe et al.'s mixed wedge, default) or plug
-        (the slab slides intact, plus shear-induced diffusion: the other limit).
+    avalanche_mixing : "plug" or "wedge"
+        Inside an avalanche's wedge: plug (default: the slab slides intact, plus shear-induced
+        diffusion, as chapter 4 describes the cohesive cascades) or wedge (Metcalfe et al.'s
+        mixed wedge: the other limit).
     initial_slough : corner markers of a rolling direct run first go through the start-up
         failure of a bed started from a horizontal surface (:func:`model.avalanche.initial_slough`,
         chapter 4; default True). An avalanching run starts with an avalanche anyway; strip and
@@ -158,7 +159,7 @@ class SimulateOptions:
     window_span: tuple[float, float] | None = None
     start_s: float | None = None
     regime: RegimeChoice = "auto"
-    avalanche_mixing: avalanche.Mixing = "wedge"
+    avalanche_mixing: avalanche.Mixing = avalanche.DEFAULT_MIXING
     initial_slough: bool = True
 
     def __post_init__(self) -> None:
@@ -432,7 +433,7 @@ def _window_m(o: SimulateOptions, flow: Any, *, steepest_surface_rad: float | No
 
 def corner_markers(flow: Any, criterion: regime.RegimeCriterion, n: int, *, rng: np.random.Generator,
                    area_fraction: float = defaults.MARKER_FRACTION, initial_slough: bool = True,
-                   mixing: avalanche.Mixing = "wedge") -> tuple[pd.DataFrame, dict[str, Any] | None]:
+                   mixing: avalanche.Mixing = avalanche.DEFAULT_MIXING) -> tuple[pd.DataFrame, dict[str, Any] | None]:
     """The experiment's markers for a rolling direct run: the corner rectangle, then the start-up slough.
 
     :func:`model.tracers.corner_rectangle` on ``flow``'s surface, then (``initial_slough``)

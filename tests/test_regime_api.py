@@ -51,13 +51,14 @@ def test_a_forced_regime_is_reported_as_forced_and_silences_the_criterion():
 
 
 def test_an_avalanching_direct_run_uses_the_avalanche_transport(tmp_path):
-    """oil-0.27 avalanches by the criterion: its surface follows the sawtooth; the plug limit on request."""
-    sim = simulate_preset("oil-0.27", options=SimulateOptions(**DIRECT, avalanche_mixing="plug"))
+    """oil-0.27 avalanches by the criterion: its surface follows the sawtooth; the wedge limit on request."""
+    assert SimulateOptions().avalanche_mixing == "plug"   # the default: chapter 4's intact cohesive cascades
+    sim = simulate_preset("oil-0.27", options=SimulateOptions(**DIRECT, avalanche_mixing="wedge"))
     s = sim.summary.to_dict()
     validate_summary(s)
     crit = sim.criterion
     assert s["regime"] == "avalanching" and s["regime_source"] == "criterion"
-    assert s["avalanche"]["mixing"] == "plug" and RECYCLE_AVALANCHING_WARNING not in s["warnings"]
+    assert s["avalanche"]["mixing"] == "wedge" and RECYCLE_AVALANCHING_WARNING not in s["warnings"]
     assert_allclose(s["avalanche"]["period_s"], crit.turn_time_s)
     assert s["avalanche"]["count"] == int(6.0 // crit.turn_time_s) + 1
     assert list(sim.surface_angle.columns) == ["time_s", "surface_angle_rad", "surface_angle_deg"]

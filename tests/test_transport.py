@@ -207,3 +207,30 @@ def test_experiment_window_of_a_swinging_steep_surface_stays_under_it_or_leaves_
     xs, _ = drum_to_surface(polygon[:, 0], polygon[:, 1], geometry=flow.geometry, epsilon_rad=very.epsilon_rad,
                             direction=flow.direction)
     assert (xs <= -flow.geometry.an_m + 1e-9).all()   # on the downhill half
+
+
+@pytest.mark.parametrize("model", ["parabolic", "characteristics"])
+def test_window_corner_and_slough_of_a_clockwise_drum_are_the_mirror_image(model):
+    """The problem is mirror-symmetric: a cw drum's default window and its corner markers after the
+    start-up slough are the ccw ones with x -> -x (same random draws), and the turn changes sign."""
+    import dataclasses
+
+    from model import regime
+    from model.simulation import corner_markers
+
+    preset = get_preset("oil-0.15")
+    crit = regime.regime_criterion(preset.drum, preset.operation, preset.material)
+    out = {}
+    for sense in (1.0, -1.0):
+        op = dataclasses.replace(preset.operation, omega_rad_s=sense * abs(preset.operation.omega_rad_s))
+        flow = build_flow_field(model, drum=preset.drum, operation=op, material=preset.material)
+        polygon, _ = transport.experiment_window_m(flow)
+        markers, slough = corner_markers(flow, crit, 2000, rng=np.random.default_rng(5))
+        out[sense] = (polygon, markers, slough)
+    (pc, mc, sc), (pw, mw, sw) = out[1.0], out[-1.0]
+    assert_allclose(pw[:, 0], -pc[:, 0], atol=1e-12)
+    assert_allclose(pw[:, 1], pc[:, 1], atol=1e-12)
+    assert_allclose(mw["x_m"], -mc["x_m"], atol=1e-12)
+    assert_allclose(mw["y_m"], mc["y_m"], atol=1e-12)
+    assert sw["turn_deg"] == pytest.approx(-sc["turn_deg"]) and sc["turn_deg"] > 0
+    assert sw["buried_share"] == pytest.approx(sc["buried_share"]) and sc["buried_share"] > 0.9

@@ -28,7 +28,7 @@ def _time(value: float | None) -> str:
     return "never" if value is None else f"{value:.1f}"
 
 
-def row(preset: str, mixing: str = "wedge") -> str:
+def row(preset: str, mixing: str = "plug") -> str:
     """One markdown row: regime, blend times, mixed level and the surface angle of one preset."""
     s = simulate_preset(preset, options=SimulateOptions(transport="direct", avalanche_mixing=mixing)).summary.to_dict()
     regime = s["regime"]
@@ -46,8 +46,8 @@ def row(preset: str, mixing: str = "wedge") -> str:
 
 
 def table() -> str:
-    # the avalanching preset also in the other limit of the wedge's inner mixing (--avalanche-mixing plug)
-    return "\n".join([HEADER, *(row(p) for p in sorted(PRESETS)), row("oil-0.27", "plug")])
+    # the avalanching preset also in the other limit of the wedge's inner mixing (--avalanche-mixing wedge)
+    return "\n".join([HEADER, *(row(p) for p in sorted(PRESETS)), row("oil-0.27", "wedge")])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -76,10 +76,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      help="auto: rolling or avalanching by the criterion of model.regime (default); rolling: "
                      "continuous layer; avalanching: rigid turns and discrete avalanches (with --transport "
                      "direct|both; the recycle has no avalanche mechanism)")
-    reg.add_argument("--avalanche-mixing", choices=avalanche.MIXING_CHOICES, default="wedge",
-                     help="inside an avalanche's wedge: wedge (default: Metcalfe et al.'s mixed wedge, the grains "
-                     "spread over the deposit by the avalanche's shear) or plug (the slab slides intact, plus "
-                     "shear-induced diffusion: the other limit)")
+    reg.add_argument("--avalanche-mixing", choices=avalanche.MIXING_CHOICES, default=avalanche.DEFAULT_MIXING,
+                     help="inside an avalanche's wedge: plug (default: the slab slides intact, plus shear-induced "
+                     "diffusion, as chapter 4 describes the cohesive cascades) or wedge (Metcalfe et al.'s mixed "
+                     "wedge, the grains spread over the deposit by a shear through its depth: the other limit)")
     reg.add_argument("--regime-map", action="store_true",
                      help="instead of one run: the regime and blend time over cohesion and rpm for this drum "
                      "(regime_map.csv, regime_map.png; see --map-cohesions-pa, --map-rpms)")

@@ -208,6 +208,12 @@ def camera_view_span(flow: Any, *, depths_m: tuple[float, ...] = (0.0,), samples
     of ``depths_m`` below the surface (m; default the surface itself) lie in that
     quadrant; (0.25, 0.75) if none does (a surface that misses the quadrant).
     """
+    seen = _camera_view(flow, depths_m=depths_m, samples=samples)
+    return (0.25, 0.75) if seen is None else seen
+
+
+def _camera_view(flow: Any, *, depths_m: tuple[float, ...], samples: int = 2001) -> tuple[float, float] | None:
+    """:func:`camera_view_span`, or None where no part of the chord is seen."""
     s = np.linspace(0.0, 1.0, samples)
     mirror = 1.0 if flow.omega_rad_s > 0 else -1.0
     seen = np.ones(samples, dtype=bool)
@@ -216,7 +222,7 @@ def camera_view_span(flow: Any, *, depths_m: tuple[float, ...] = (0.0,), samples
                                epsilon_rad=flow.epsilon_rad, direction=flow_direction(flow))
         seen &= (mirror * x <= 0.0) & (y <= 0.0)
     if not seen.any():
-        return 0.25, 0.75
+        return None
     return float(s[seen].min()), float(s[seen].max())
 
 
@@ -250,9 +256,10 @@ def _view_span(flow: Any, depth_m: float, thickness_m: float, *, quadrant: bool 
     """Span (fractions from the LOWER end) of a band at ``depth_m`` that lies wholly in the camera's view
     (``quadrant``; else anywhere on the downhill half) and inside the drum, or None if there is none."""
     g = flow.geometry
-    u0, u1 = camera_view_span(flow, depths_m=(depth_m, depth_m + thickness_m)) if quadrant else (0.5, 1.0)
-    if quadrant and (u0, u1) == (0.25, 0.75):  # camera_view_span's "none seen"
+    view = _camera_view(flow, depths_m=(depth_m, depth_m + thickness_m)) if quadrant else (0.5, 1.0)
+    if view is None:
         return None
+    u0, u1 = view
     # the band's deepest edge, at h1 + depth + thickness from the axis, meets the wall where
     # |x_s + an| = sqrt(R^2 - (h1 + depth + thickness)^2): from the lower end s = (1 - that / an) / 2
     reach = g.radius_m**2 - (g.h1_m + depth_m + thickness_m) ** 2

@@ -21,15 +21,17 @@ import time
 
 import numpy as np
 
-from model import tracers, transport, walk_kernels
+from model import regime, transport, walk_kernels
 from model.flow import build_flow_field
 from model.params import PRESETS, get_preset
+from model.simulation import corner_markers
 
 
-def _run(flow, material, n: int, duration_s: float, dt_s: float, engine: str) -> tuple[float, float, transport.DirectTransport]:
-    """(CPU s, wall s, result) of one direct transport of n corner tracers."""
-    markers = tracers.corner_rectangle(n, geometry=flow.geometry, epsilon_rad=flow.epsilon_rad,
-                                       direction=flow.direction, rng=np.random.default_rng(0))
+def _run(flow, material, criterion, n: int, duration_s: float, dt_s: float, engine: str
+         ) -> tuple[float, float, transport.DirectTransport]:
+    """(CPU s, wall s, result) of one direct transport of n corner tracers (after the start-up slough,
+    as ``simulate`` places them)."""
+    markers, _ = corner_markers(flow, criterion, n, rng=np.random.default_rng(0))
     polygon, _ = transport.experiment_window_m(flow)
     c0, w0 = time.process_time(), time.perf_counter()
     moved = transport.direct_transport(markers, flow, window_polygon_m=polygon, duration_s=duration_s,
@@ -57,6 +59,7 @@ def main() -> None:
     args = parser.parse_args()
     preset = get_preset(args.preset)
     flow = build_flow_field(args.model, drum=preset.drum, operation=preset.operation, material=preset.material)
+    criterion = regime.regime_criterion(preset.drum, preset.operation, preset.material)
     n, d = args.n_tracers, args.duration
     engines = ["numpy", "numba"] if args.engine == "both" else [args.engine]
     numba_version = walk_kernels.numba.__version__ if walk_kernels.AVAILABLE else "not installed"
@@ -64,18 +67,18 @@ def main() -> None:
           f"numba {numba_version}; {args.model} {args.preset}, dt {args.dt:g} s; "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     if "numba" in engines or (args.engine == "auto" and walk_kernels.AVAILABLE):
-        cpu, wall, _ = _run(flow, preset.material, 1000, 1.0, args.dt, "numba")
+        cpu, wall, _ = _run(flow, preset.material, criterion, 1000, 1.0, args.dt, "numba")
         print(f"numba first call (compile, or load the cache; 10^3 tracers for 1 s): CPU {cpu:.2f} s, wall {wall:.2f} s")
     full = {}
     for engine in engines:
         print(f"engine {engine}:")
-        cpu, wall, moved = _run(flow, preset.material, n // 16, d / 4, args.dt, engine)
+        cpu, wall, moved = _run(flow, preset.material, criterion, n // 16, d / 4, args.dt, engine)
         base = cpu
         print(_line(f"  N/16 = {n // 16:>7d} tracers, {d / 4:6.1f} s", cpu, wall, moved, None))
         for k, (nn, dd) in enumerate([(n // 4, d / 4), (n // 16, d / 2), (n, d)]):
             if args.quick and k == 2:
                 break
-            cpu, wall, moved = _run(flow, preset.material, nn, dd, args.dt, engine)
+            cpu, wall, moved = _run(flow, preset.material, criterion, nn, dd, args.dt, engine)
             print(_line(f"  N    = {nn:>7d} tracers, {dd:6.1f} s", cpu, wall, moved, base))
             full[engine] = moved
     if len(full) == 2:

@@ -439,6 +439,13 @@ def corner_markers(flow: Any, criterion: regime.RegimeCriterion, n: int, *, rng:
     :func:`model.tracers.corner_rectangle` on ``flow``'s surface, then (``initial_slough``)
     :func:`model.avalanche.initial_slough` from the surface angle down to the criterion's rest
     angle and back. Returns (markers, the slough's numbers for the summary, or None without it).
+
+    With the slough the run is the experiment's start, so its clock is the experiment's: the
+    numbers hold ``clock_start_s``, the time from the start of rotation (a horizontal surface,
+    chapter 3: "the markers are initially placed above the analyzing window") to the flowing
+    layer: the rigid turn to the failure angle, epsilon / |omega|, plus the slough's duration
+    (the criterion's avalanche time T; none for a bed that does not slough). Without it the
+    clock starts at the point of failure, as in the dissertation's simulations.
     """
     markers = tracers.corner_rectangle(n, geometry=flow.geometry, epsilon_rad=flow.epsilon_rad,
                                        direction=flow.direction, rng=rng, area_fraction=area_fraction)
@@ -447,7 +454,20 @@ def corner_markers(flow: Any, criterion: regime.RegimeCriterion, n: int, *, rng:
     result = avalanche.initial_slough(markers, flow.geometry, omega_rad_s=flow.omega_rad_s,
                                       rest_angle_rad=criterion.rest_angle_rad, failure_angle_rad=flow.epsilon_rad,
                                       rng=rng, mixing=mixing)
-    return result.markers, result.to_json()
+    slough_s = criterion.avalanche_time_s if result.wedge is not None and math.isfinite(criterion.avalanche_time_s) \
+        else 0.0
+    turn_s = flow.epsilon_rad / abs(flow.omega_rad_s)
+    return result.markers, {**result.to_json(), "turn_to_failure_s": turn_s, "slough_duration_s": slough_s,
+                            "clock_start_s": turn_s + slough_s}
+
+
+def _avalanching_start_s(o: SimulateOptions, flow: Any, seeded_start: float | None) -> float:
+    """Clock of an avalanching run's first avalanche: the seeded frame's time, or for the corner
+    markers of the experiment's start (``o.initial_slough``) the rigid turn from a horizontal surface
+    to the failure angle, as :func:`corner_markers` counts it; else 0 (the point of failure)."""
+    if seeded_start is not None:
+        return seeded_start
+    return flow.epsilon_rad / abs(flow.omega_rad_s) if o.placement == "corner" and o.initial_slough else 0.0
 
 
 def _direct(o: SimulateOptions, flow: Any, material: Material, half_s: float,
@@ -489,7 +509,7 @@ def _direct(o: SimulateOptions, flow: Any, material: Material, half_s: float,
             grain_diameter_m=material.grain_diameter_m, window_polygon_m=polygon, duration_s=o.duration_s,
             rng=np.random.default_rng(o.seed + 1), half_window_s=half_s,
             diffusion_coefficient=o.diffusion_coefficient, series_dt_s=o.series_dt_s,
-            start_s=0.0 if seeded_start is None else seeded_start, mixing=o.avalanche_mixing)
+            start_s=_avalanching_start_s(o, flow, seeded_start), mixing=o.avalanche_mixing)
         info["n_tracers"] = len(markers)
         info["window"] = window_info
         info["initial_slough"] = None
@@ -498,11 +518,12 @@ def _direct(o: SimulateOptions, flow: Any, material: Material, half_s: float,
             surface_angle_deg=np.degrees(counts["surface_angle_rad"]))
         return series, info, polygon, seeded_start, surface
     polygon, window_info = _window_m(o, flow)
+    start_s = seeded_start if seeded_start is not None else (0.0 if slough is None else slough["clock_start_s"])
     series, info, rolled = transport.direct_blend(
         markers, flow, window_polygon_m=polygon, duration_s=o.duration_s, rng=np.random.default_rng(o.seed + 1),
         grain_diameter_m=material.grain_diameter_m, half_window_s=half_s,
         diffusion_coefficient=o.diffusion_coefficient, dt_s=o.walk_dt_s, series_dt_s=o.series_dt_s,
-        start_s=0.0 if seeded_start is None else seeded_start, progress=_bar("transport"))
+        start_s=start_s, progress=_bar("transport"))
     info["n_tracers"] = len(markers)
     info["window"] = window_info
     info["window_reach"] = _window_reach(rolled)

@@ -37,7 +37,13 @@ def test_direct_reports_window_and_clock(direct15):
     assert summary["window_m"]["source"].startswith("default")
     series = pd.read_csv(direct15 / "series.csv")
     assert list(series.columns) == list(rtd.SERIES_COLUMNS)
-    assert_allclose(series["time_s"].iloc[0], 0.0)
+    # the experiment's clock: from the start of rotation (horizontal surface) through the turn to failure
+    # and the start-up slough
+    slough = summary["direct_transport"]["initial_slough"]
+    crit = summary["regime_criterion"]
+    assert_allclose(slough["turn_to_failure_s"], np.radians(crit["failure_angle_deg"]) / 0.4817108735504349, rtol=1e-6)
+    assert_allclose(slough["slough_duration_s"], crit["avalanche_time_s"], rtol=1e-9)
+    assert_allclose(series["time_s"].iloc[0], slough["turn_to_failure_s"] + slough["slough_duration_s"], atol=1e-9)
     assert summary["direct_transport"]["n_tracers"] == 400
     assert_allclose(summary["marker_fraction"], 0.05, rtol=1e-9)
     assert "recycle" in summary and "blend_time" in summary["recycle"]
@@ -73,6 +79,8 @@ def test_no_initial_slough_keeps_the_corner_at_the_failure_angle(tmp_path):
     assert main(["simulate", "--preset", "oil-0.15", *FAST, "--no-initial-slough", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["direct_transport"]["initial_slough"] is None
+    # the dissertation's simulations' clock: t = 0 at the point of failure
+    assert_allclose(pd.read_csv(out / "series.csv")["time_s"].iloc[0], 0.0)
 
 
 def test_recycle_is_the_default_and_carries_no_direct_warning(tmp_path):

@@ -64,6 +64,8 @@ def test_an_avalanching_direct_run_uses_the_avalanche_transport(tmp_path):
     assert list(sim.surface_angle.columns) == ["time_s", "surface_angle_rad", "surface_angle_deg"]
     assert_allclose(sim.surface_angle["surface_angle_deg"].max(), math.degrees(crit.failure_angle_rad), atol=0.05)
     assert_allclose(sim.series["time_s"], sim.surface_angle["time_s"])
+    # the experiment's clock: the first avalanche (the start-up failure) after the turn from a horizontal surface
+    assert_allclose(sim.series["time_s"].iloc[0], crit.failure_angle_rad / abs(sim.operation.omega_rad_s), rtol=1e-9)
     folder = sim.save(tmp_path / "api")
     assert {"surface_angle.csv", "surface_angle.png"} <= {p.name for p in folder.iterdir()}
     pd.testing.assert_frame_equal(pd.read_csv(folder / "surface_angle.csv"), sim.surface_angle, check_exact=False)

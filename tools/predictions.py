@@ -68,9 +68,11 @@ def prediction(name: str, *, n_tracers: int = N_TRACERS, model: str = "parabolic
     if placement in ("corner", NO_SLOUGH):
         # the experiment's start: the corner markers go through the start-up slough (as `simulate` does)
         criterion = regime.regime_criterion(drum, operation, material)
-        markers, _ = corner_markers(flow, criterion, n_tracers, rng=rng, initial_slough=placement == "corner")
+        markers, slough = corner_markers(flow, criterion, n_tracers, rng=rng, initial_slough=placement == "corner")
+        start_s = 0.0 if slough is None else slough["clock_start_s"]   # the experiment's clock, as simulate
     else:
         markers = tracers.finish_sector(n_tracers, flow=flow, rng=rng)
+        start_s = 0.0
     polygon, _ = transport.experiment_window_m(flow)
     sm = streamline_map(flow)
     reach = window_reach(sm, sm.window_table(polygon), x_m=markers["x_m"], y_m=markers["y_m"],
@@ -78,7 +80,7 @@ def prediction(name: str, *, n_tracers: int = N_TRACERS, model: str = "parabolic
     _, info, _ = transport.direct_blend(markers, flow, window_polygon_m=polygon, duration_s=DURATION_S,
                                         rng=np.random.default_rng(SEED + 1),
                                         grain_diameter_m=material.grain_diameter_m,
-                                        half_window_s=rtd.DEFAULT_HALF_WINDOW_S)
+                                        half_window_s=rtd.DEFAULT_HALF_WINDOW_S, start_s=start_s)
     return {"blend_time_s": info["blend_time"]["time_s"], "level_blend_time_s": info["level_blend_time"],
             "at_first_window": info["blend_time"]["at_first_window"],
             "mixed_level": info["mixed_level"], "marker_fraction": info["marker_fraction"],

@@ -103,9 +103,10 @@ class SimulateOptions:
     blend_fraction : blend criterion, fraction of p(1-p) (:func:`blendvision.metrics.blend_variance_threshold`).
     direct_count : cross-check: tracers of a marker sector counted in a window on the finish line (0 = off).
     transport : "recycle", "direct" or "both"
-        recycle: eq. 2-88 (default). direct (experimental, :mod:`model.transport`): the
-        marker tracers advected and diffused for the whole run and counted in the window;
-        both: direct, with the recycle series kept beside it (recycle_series.csv).
+        direct (default, experimental, :mod:`model.transport`): the marker tracers advected
+        and diffused for the whole run and counted in the window; recycle: eq. 2-88, the
+        dissertation's construction; both: direct, with the recycle series kept beside it
+        (recycle_series.csv).
     diffusion_coefficient : f in D = f * shear rate * d^2 (docs/model-transport.md).
     direct_tracers : marker tracers of the direct transport for strip/corner.
     walk_dt_s : step of the direct transport's layer random walk, s (its advection along the
@@ -149,7 +150,7 @@ class SimulateOptions:
     running_window: RunningWindow = field(default_factory=RunningWindow)
     blend_fraction: float = defaults.BLEND_FRACTION
     direct_count: int = 0
-    transport: Transport = "recycle"
+    transport: Transport = "direct"
     diffusion_coefficient: float = DEFAULT_DIFFUSION_COEFFICIENT
     direct_tracers: int = DEFAULT_DIRECT_TRACERS
     walk_dt_s: float = DEFAULT_WALK_DT_S
@@ -404,7 +405,7 @@ def _seed_record(path: str) -> dict[str, Any]:
 def _seeded_on_bed(path: str, flow: Any) -> pd.DataFrame:
     """A seeded tracer table turned onto the simulated bed (:func:`model.transport.place_on_bed`)."""
     angle = _seed_record(path).get("tracer_surface_angle_deg")
-    table = pd.read_csv(path)
+    table = tracers.read_table(path)
     if not {"x_m", "y_m", "weight"} <= set(table.columns):
         raise ValueError(f"--tracers {path}: needs columns x_m, y_m, weight")
     return transport.place_on_bed(table, flow, surface_angle_rad=None if angle is None else math.radians(angle))

@@ -212,6 +212,22 @@ def finish_sector(
     return _frame(radius * np.cos(angle), radius * np.sin(angle), weight)
 
 
+def read_table(path: str | os.PathLike) -> pd.DataFrame:
+    """A tracer CSV as a DataFrame, with one clear error naming the file.
+
+    Raises FileNotFoundError if it does not exist, ValueError if it is empty or not a CSV table.
+    """
+    source = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"tracer table {source!r} does not exist")
+    try:
+        return pd.read_csv(path)
+    except pd.errors.EmptyDataError:
+        raise ValueError(f"tracer table {source} is empty (no header row)") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise ValueError(f"tracer table {source} is not a readable CSV table: {exc}") from None
+
+
 def from_table(
     table: pd.DataFrame | str | os.PathLike,
     *,
@@ -239,15 +255,8 @@ def from_table(
         tracers outside the bed (the first few are named).
     """
     if isinstance(table, (str, os.PathLike)):
-        if not os.path.isfile(table):
-            raise FileNotFoundError(f"tracer table {os.fspath(table)!r} does not exist")
         source = os.fspath(table)
-        try:
-            table = pd.read_csv(table)
-        except pd.errors.EmptyDataError:
-            raise ValueError(f"tracer table {source} is empty (no header row)") from None
-        except (pd.errors.ParserError, UnicodeDecodeError) as exc:
-            raise ValueError(f"tracer table {source} is not a readable CSV table: {exc}") from None
+        table = read_table(table)
     else:
         source = "tracer table"
     missing = [col for col in ("x_m", "y_m", "weight") if col not in table.columns]

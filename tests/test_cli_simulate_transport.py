@@ -83,17 +83,27 @@ def test_no_initial_slough_keeps_the_corner_at_the_failure_angle(tmp_path):
     assert_allclose(pd.read_csv(out / "series.csv")["time_s"].iloc[0], 0.0)
 
 
-def test_recycle_is_the_default_and_carries_no_direct_warning(tmp_path):
-    out = tmp_path / "recycle"
+def test_direct_is_the_default_and_the_recycle_is_asked_for_by_name(tmp_path):
+    # the default (issue 11): the direct transport of the corner markers, with its experimental warning
+    out = tmp_path / "default"
     assert main(["simulate", "--preset", "oil-0.15", *FAST[2:], "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["transport"] == "direct" and summary["direct_transport"]["n_tracers"] == 400
+    assert summary["tracers"]["placement"] == "corner" and "window_m" in summary
+    assert DIRECT_TRANSPORT_WARNING in summary["warnings"]
+    # --transport recycle: eq. 2-88 as before, strip placement, no direct warning
+    out = tmp_path / "recycle"
+    assert main(["simulate", "--preset", "oil-0.15", *FAST[2:], "--transport", "recycle", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["transport"] == "recycle"
     assert summary["tracers"]["placement"] == "strip"
     assert "direct_transport" not in summary and "window_m" not in summary
     assert not any("direct transport" in w for w in summary["warnings"])
     assert not (out / "recycle_series.csv").exists()
-    # the library's default is the same: the recycle, strip placement, no direct warning
-    api = simulate_preset("oil-0.15", options=SimulateOptions(n_tracers=100, duration_s=12.0, dt_s=0.02, paths=2,
+    # the library's default is the same
+    assert SimulateOptions().transport == "direct" and SimulateOptions().placement == "corner"
+    api = simulate_preset("oil-0.15", options=SimulateOptions(transport="recycle", n_tracers=100, duration_s=12.0,
+                                                              dt_s=0.02, paths=2,
                                                               running_window=RunningWindow(seconds=2.0)))
     assert api.summary.details["transport"] == "recycle" and api.recycle_series is None
     assert api.summary.details["tracers"]["placement"] == "strip"

@@ -95,16 +95,16 @@ def test_simulate_estimates_are_the_documented_products():
     from model.simulation import SimulateOptions
 
     n = limits.DEFAULT_MEMORY_LIMIT_BYTES // limits.BYTES_PER_SIM_TRACER
-    SimulateOptions(n_tracers=n)  # exactly at the bound: allowed
+    SimulateOptions(transport="recycle", n_tracers=n)  # exactly at the bound: allowed
     with pytest.raises(ValueError, match=f"--n-tracers {n + 1} needs"):
-        SimulateOptions(n_tracers=n + 1)
+        SimulateOptions(transport="recycle", n_tracers=n + 1)
     # a tracer file brings its own tracers: --n-tracers is not used then
-    SimulateOptions(n_tracers=n + 1, tracers="tracers.csv")
+    SimulateOptions(transport="recycle", n_tracers=n + 1, tracers="tracers.csv")
     d = limits.DEFAULT_MEMORY_LIMIT_BYTES // limits.BYTES_PER_DIRECT_TRACER
     SimulateOptions(transport="direct", direct_tracers=d)
     with pytest.raises(ValueError, match="--direct-tracers"):
         SimulateOptions(transport="direct", direct_tracers=d + 1)
-    SimulateOptions(direct_tracers=d + 1)  # the recycle alone does not run the direct transport
+    SimulateOptions(transport="recycle", direct_tracers=d + 1)  # the recycle alone does not run the direct transport
     samples = limits.DEFAULT_MEMORY_LIMIT_BYTES // limits.BYTES_PER_SERIES_SAMPLE  # duration/dt + 1 of them
     SimulateOptions(duration_s=(samples - 1) * 0.5, series_dt_s=0.5)
     with pytest.raises(ValueError, match="--duration"):

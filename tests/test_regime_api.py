@@ -24,7 +24,8 @@ from model.simulation import (
     simulate_regime_map,
 )
 
-RECYCLE = dict(n_tracers=150, dt_s=0.02, duration_s=20.0, paths=2, running_window=RunningWindow(seconds=2.0))
+RECYCLE = dict(transport="recycle", n_tracers=150, dt_s=0.02, duration_s=20.0, paths=2,
+               running_window=RunningWindow(seconds=2.0))
 DIRECT = dict(RECYCLE, transport="direct", direct_tracers=2000, duration_s=6.0)
 
 

@@ -43,7 +43,8 @@ def row(model: str, layer_rule: str, preset: str, direct: bool) -> str:
              "characteristics": "characteristics"}[model]
     measured = DISSERTATION_BLEND_TIME_S.get(preset)
     cite = "–" if measured is None else f"~{measured:g}"
-    options = SimulateOptions(flow_model=model, layer_rule=layer_rule, n_tracers=N_TRACERS,
+    # the dissertation's own method: the recycle (eq. 2-88) with strip tracers
+    options = SimulateOptions(transport="recycle", flow_model=model, layer_rule=layer_rule, n_tracers=N_TRACERS,
                               direct_count=N_TRACERS if direct else 0)
     try:
         s = simulate_preset(preset, options=options).summary.to_dict()

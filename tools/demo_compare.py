@@ -32,7 +32,7 @@ COMMANDS = (
     ("analyze", "sample_frames/drum.avi", "--window", "sample_frames/window.json", "--rpm", "9.2",
      "--half-window-s", "10", "--out", "{tmp}/sample"),
     ("simulate", "--model", "parabolic", "--preset", "oil-0.15", "--rpm", "9.2", "--duration", "70",
-     "--out", "{tmp}/sim"),
+     "--transport", "recycle", "--out", "{tmp}/sim"),
     ("compare", "--measured", "{tmp}/sample", "--simulated", "{tmp}/sim", "--out", "{tmp}/report"),
     ("compare", "--measured", "{tmp}/sample", "--simulated", "{tmp}/sim", "--align", "xcorr",
      "--out", "{tmp}/report-xcorr"),

@@ -39,7 +39,9 @@ def table() -> str:
     video, window = ROOT / "sample_frames" / "drum.avi", ROOT / "sample_frames" / "window.json"
     measured = bv.analyze_video(str(video), str(window), options=bv.AnalyzeOptions(
         rpm=RPM, running_window=RunningWindow(seconds=10.0)))
-    simulated = simulate_preset("oil-0.15", rpm=RPM, options=SimulateOptions(duration_s=70.0))
+    # the recycle (eq. 2-88), by name: this page demonstrates the pipeline, and its table predates the
+    # direct transport's being the default
+    simulated = simulate_preset("oil-0.15", rpm=RPM, options=SimulateOptions(duration_s=70.0, transport="recycle"))
     pair = bv.compare_runs([measured], [simulated]).summary.pairs[0]
     try:
         x = bv.compare_runs([measured], [simulated], options=bv.CompareRunsOptions(align="xcorr")

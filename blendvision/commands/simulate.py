@@ -48,10 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     over.add_argument("--bulk-density-kg-m3", type=validation.positive_float, metavar="RHO", help="bulk density (kg/m^3)")
     over.add_argument("--wall-friction-deg", type=validation.nonnegative_float, metavar="DEG", help="wall friction angle (deg)")
     tra = parser.add_argument_group("direct transport (model.transport; experimental)")
-    tra.add_argument("--transport", choices=("recycle", "direct", "both"), default="recycle",
-                     help="recycle: eq. 2-88 (default); direct (experimental): marker tracers advected and "
-                     "diffused for the whole run and counted in the window; both: direct, with the recycle "
-                     "reported beside it (see docs/model-transport.md)")
+    tra.add_argument("--transport", choices=("recycle", "direct", "both"), default="direct",
+                     help="direct (default; experimental): marker tracers advected and diffused for the whole "
+                     "run and counted in the window; recycle: eq. 2-88, the dissertation's construction; both: "
+                     "direct, with the recycle reported beside it (see docs/model-transport.md)")
     tra.add_argument("--diffusion-coefficient", type=validation.nonnegative_float, default=DEFAULT_DIFFUSION_COEFFICIENT, metavar="F",
                      help=f"f in D = f * shear rate * d^2 (default {DEFAULT_DIFFUSION_COEFFICIENT:g}: "
                      "Utter & Behringer 2004; see docs/model-transport.md)")
@@ -118,7 +118,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      "length scale of one --dt step, as the dissertation did (off by default: a(delta) is "
                      "finite at the tips, and the factor makes results depend on --dt)")
     num.add_argument("--duration", type=validation.positive_float, default=120.0, metavar="S",
-                     help="length of the recycle series (s, default 120)")
+                     help="length of the simulated series (s, default 120)")
     num.add_argument("--series-dt", type=validation.positive_float, default=defaults.SERIES_DT_S, metavar="S",
                      help="sampling of E(t) and the series (s, default 1/30: the camcorder's rate)")
     num.add_argument("--smoothing-s", type=validation.nonnegative_float, default=0.1, metavar="S",

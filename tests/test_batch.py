@@ -202,6 +202,7 @@ half_window_s = 1.0
 
 [[simulation]]
 name = "sim"
+transport = "recycle"       # the eq. 2-88 series starts at 0, inside the tiny video's second
 n_tracers = 40
 duration_s = 10.0
 half_window_s = 2.0

@@ -25,6 +25,7 @@ PLAN = """
 name = "s"
 kind = "simulation"
 preset = "oil-0.15"
+transport = "recycle"   # as when the figures in docs/batch.md were measured (the default is now direct)
 n_tracers = {tracers}
 duration_s = {duration}
 half_window_s = 3.0

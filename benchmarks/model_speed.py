@@ -30,7 +30,9 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=120.0)
     parser.add_argument("--tip-scaling", action="store_true", help="the eq. 2-9 tip scaling (off in simulate)")
     args = parser.parse_args()
-    options = SimulateOptions(flow_model=args.model, n_tracers=args.n_tracers, dt_s=args.dt,
+    # the recycle pipeline (eq. 2-88) this benchmark has always timed; the direct transport has its own
+    # (benchmarks/transport_speed.py)
+    options = SimulateOptions(transport="recycle", flow_model=args.model, n_tracers=args.n_tracers, dt_s=args.dt,
                               duration_s=args.duration, tip_scaling=args.tip_scaling, paths=0)
     t0 = time.perf_counter()
     sim = simulate_preset(args.preset, options=options)

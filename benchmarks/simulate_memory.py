@@ -12,6 +12,10 @@ out of the difference):
 
 ``--quick`` uses a quarter of each size (less exact slopes). Measured 2026-12 (numpy 2,
 Python 3.11): 316 B per recycle tracer, 173 B per direct tracer, 130 B per series sample.
+Rerun 2026-12-17: 315 B per recycle tracer and 293-295 B per series sample (the bound was raised
+to 384 B); the direct tracers' slope is no longer resolved (-151 .. -168 B, also at the commit
+before that day's changes): the direct run's peak is its streamline tables (~16 MB), not its
+tracers, so their 256 B bound is kept as an upper estimate.
 """
 
 from __future__ import annotations
@@ -46,11 +50,12 @@ def main() -> None:
     args = parser.parse_args()
     k = 0.25 if args.quick else 1.0
     rows = [
-        ("--n-tracers", slope("n_tracers", (int(8000 * k), int(32000 * k)), float, duration_s=30.0),
+        ("--n-tracers", slope("n_tracers", (int(8000 * k), int(32000 * k)), float, duration_s=30.0,
+                              transport="recycle"),
          limits.BYTES_PER_SIM_TRACER),
         ("--direct-tracers", slope("direct_tracers", (int(4000 * k), int(64000 * k)), float, n_tracers=500,
                                    transport="direct", duration_s=20.0), limits.BYTES_PER_DIRECT_TRACER),
-        ("--duration", slope("duration_s", (200.0, 800.0), lambda d: d * 30.0, n_tracers=500),
+        ("--duration", slope("duration_s", (200.0, 800.0), lambda d: d * 30.0, n_tracers=500, transport="recycle"),
          limits.BYTES_PER_SERIES_SAMPLE),
     ]
     print(f"{'option':<18} {'measured B/item':>16} {'bound in limits.py':>19}")

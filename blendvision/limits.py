@@ -42,7 +42,8 @@ BYTES_PER_GRID_CELL = 192  # seeding.seed_tracers: 168 B per cell at 300x300 and
 BYTES_PER_COMPARE_SAMPLE = 384  # model.compare.compare_pair: 308-310 B per grid point
 BYTES_PER_SIM_TRACER = 384  # model.simulation.simulate, recycle advection: 316 B per tracer
 BYTES_PER_DIRECT_TRACER = 256  # model.transport (simulate --transport direct): 173 B per tracer
-BYTES_PER_SERIES_SAMPLE = 256  # simulate's series: 130 B per sample (recycle) + 47 B (direct)
+BYTES_PER_SERIES_SAMPLE = 384  # simulate's series: 293-295 B per sample (recycle; benchmarks/simulate_memory.py,
+#                                2026-12-17; the 130 B once written here was under it) plus the direct series
 
 _SUFFIXES = {"": 1, "K": 1024, "M": 1024**2, "G": 1024**3, "T": 1024**4}
 

@@ -113,3 +113,14 @@ def test_the_regime_map_of_the_cli_is_the_api_s(tmp_path):
                                   "avalanching": int((cli["regime"] == "avalanching").sum())}
     api_folder = result.save(tmp_path / "api")
     assert {p.name for p in api_folder.iterdir()} == {p.name for p in out.iterdir()}
+
+
+def test_a_steep_avalanching_bed_whose_window_leaves_the_camera_quadrant_says_so():
+    """c = 150 Pa at 1 rpm: no band under the layer and under the sawtooth's steepest surface fits in
+    chapter 4's camera quadrant; the window goes on the downhill half and the summary warns."""
+    s = simulate_preset("oil-0.15", cohesion_pa=150.0, rpm=1.0,
+                        options=SimulateOptions(direct_tracers=500, duration_s=70.0)).summary.to_dict()
+    assert s["regime"] == "avalanching"
+    assert s["window_m"]["in_camera_quadrant"] is False
+    assert any(w.startswith("direct transport: no default window fits under the layer in chapter 4's camera quadrant")
+               for w in s["warnings"])

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import pandas as pd
 
-from blendvision import defaults, limits
+from blendvision import defaults, limits, validation
 from blendvision.commands.common import progress
 from blendvision.metrics import RunningWindow
 from blendvision.results import SavedResult, Summary
@@ -405,7 +405,7 @@ def _seed_record(path: str) -> dict[str, Any]:
 def _seeded_on_bed(path: str, flow: Any) -> pd.DataFrame:
     """A seeded tracer table turned onto the simulated bed (:func:`model.transport.place_on_bed`)."""
     angle = _seed_record(path).get("tracer_surface_angle_deg")
-    table = tracers.read_table(path)
+    table = validation.read_csv(path, what="--tracers")
     if not {"x_m", "y_m", "weight"} <= set(table.columns):
         raise ValueError(f"--tracers {path}: needs columns x_m, y_m, weight")
     return transport.place_on_bed(table, flow, surface_angle_rad=None if angle is None else math.radians(angle))
@@ -457,7 +457,7 @@ def corner_markers(flow: Any, criterion: regime.RegimeCriterion, n: int, *, rng:
                                       rng=rng, mixing=mixing)
     slough_s = criterion.avalanche_time_s if result.wedge is not None and math.isfinite(criterion.avalanche_time_s) \
         else 0.0
-    turn_s = flow.epsilon_rad / abs(flow.omega_rad_s)
+    turn_s = _turn_to_failure_s(flow)
     return result.markers, {**result.to_json(), "turn_to_failure_s": turn_s, "slough_duration_s": slough_s,
                             "clock_start_s": turn_s + slough_s}
 
@@ -468,7 +468,12 @@ def _avalanching_start_s(o: SimulateOptions, flow: Any, seeded_start: float | No
     to the failure angle, as :func:`corner_markers` counts it; else 0 (the point of failure)."""
     if seeded_start is not None:
         return seeded_start
-    return flow.epsilon_rad / abs(flow.omega_rad_s) if o.placement == "corner" and o.initial_slough else 0.0
+    return _turn_to_failure_s(flow) if o.placement == "corner" and o.initial_slough else 0.0
+
+
+def _turn_to_failure_s(flow: Any) -> float:
+    """Time (s) the drum needs to turn a bed from a horizontal surface to the failure angle, epsilon / |omega|."""
+    return flow.epsilon_rad / abs(flow.omega_rad_s)
 
 
 def _direct(o: SimulateOptions, flow: Any, material: Material, half_s: float,

@@ -26,7 +26,7 @@ import numpy.typing as npt
 import pandas as pd
 import scipy.optimize
 
-from blendvision import defaults
+from blendvision import defaults, validation
 from model.bed import BedGeometry, Direction, drum_to_surface, surface_to_drum
 from model.rtd import finish_line
 
@@ -212,22 +212,6 @@ def finish_sector(
     return _frame(radius * np.cos(angle), radius * np.sin(angle), weight)
 
 
-def read_table(path: str | os.PathLike) -> pd.DataFrame:
-    """A tracer CSV as a DataFrame, with one clear error naming the file.
-
-    Raises FileNotFoundError if it does not exist, ValueError if it is empty or not a CSV table.
-    """
-    source = os.fspath(path)
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"tracer table {source!r} does not exist")
-    try:
-        return pd.read_csv(path)
-    except pd.errors.EmptyDataError:
-        raise ValueError(f"tracer table {source} is empty (no header row)") from None
-    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise ValueError(f"tracer table {source} is not a readable CSV table: {exc}") from None
-
-
 def from_table(
     table: pd.DataFrame | str | os.PathLike,
     *,
@@ -256,7 +240,7 @@ def from_table(
     """
     if isinstance(table, (str, os.PathLike)):
         source = os.fspath(table)
-        table = read_table(table)
+        table = validation.read_csv(table, what="tracer table")
     else:
         source = "tracer table"
     missing = [col for col in ("x_m", "y_m", "weight") if col not in table.columns]

@@ -536,12 +536,24 @@ def _streamline_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, st
     due = np.full(psi.size, -np.inf)  # earliest time a tracer may be in the layer
 
     def count(t: float) -> float:
+        if engine == "numba":  # the same cells, one compiled loop; the same sum
+            return float(weight[walk_kernels.in_window(watched, tau0, period, row, table, t)].sum())
         near = np.flatnonzero(watched)
         if near.size == 0:
             return 0.0
         phase = np.mod(tau0[near] + t, period[near]) / period[near]
         cell = np.minimum((phase * phases).astype(np.intp), phases - 1)
         return float(weight[near[table[row[near], cell]]].sum())
+
+    def due_layer(t: float) -> tuple[npt.NDArray[np.intp], FloatArray]:
+        if engine == "numba":
+            return walk_kernels.due_layer(due, tau0, period, t_rigid, t, dt_s)
+        near = np.flatnonzero(due <= t)
+        phase = np.mod(tau0[near] + t, period[near])
+        in_layer = phase >= t_rigid[near]
+        rigid = near[~in_layer]
+        due[rigid] = t + (t_rigid[rigid] - phase[~in_layer]) - dt_s
+        return near[in_layer], phase[in_layer]
 
     # advection is exact, so the window is counted at the exact series times whatever dt;
     # the walk acts at the step times in between
@@ -560,15 +572,10 @@ def _streamline_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, st
         if diffusing:
             # only tracers that may have reached the layer are looked at: a rigid tracer's
             # entry time is known, and ``due`` is it less one step (a margin against rounding)
-            near = np.flatnonzero(due <= t)
-            phase = np.mod(tau0[near] + t, period[near])
-            in_layer = phase >= t_rigid[near]
-            rigid = near[~in_layer]
-            due[rigid] = t + (t_rigid[rigid] - phase[~in_layer]) - dt_s
-            layer = near[in_layer]
+            layer, phase = due_layer(t)
             layer_steps += layer.size
             if layer.size:
-                layer_step(sm, grid, flow, layer, phase[in_layer], t_s=t, dt_s=dt_s, rng=rng, seen=seen,
+                layer_step(sm, grid, flow, layer, phase, t_s=t, dt_s=dt_s, rng=rng, seen=seen,
                            tau0=tau0, t_rigid=t_rigid, period=period, lines=lines, row=row, watched=watched)
     while done < n_counts:
         inside[done] = count(float(count_times[done]))

@@ -14,6 +14,11 @@ operation and in the same order, in three compiled functions (each a few short l
   :meth:`~model.streamline.StreamlineMap.layer_state` and the write-back of each
   tracer's new state.
 
+Two more loops replace the numpy passes over all tracers that the run makes every
+step and every count: :func:`due_layer` (which tracers are in the layer now) and
+:func:`in_window` (which are in the window); together they were a third of the
+run's time with numba's layer step.
+
 The layer thickness is the flow model's own function (a Python callable), so
 :func:`layer_step` evaluates it with numpy between the loops, and the normal draws
 come from the caller's numpy Generator in the numpy path's order. Both paths
@@ -221,6 +226,50 @@ def settle(layer: IntArray, xs: FloatArray, ys: FloatArray, thickness: FloatArra
         watched[k] = seen[row[k]]
 
 
+@_compiled
+def due_layer(due: FloatArray, tau0: FloatArray, period: FloatArray, t_rigid: FloatArray, t_s: float,
+              dt_s: float) -> tuple[IntArray, FloatArray]:
+    """The tracers in the layer at ``t_s`` and their phases; ``due`` of the rigid ones looked at, in place.
+
+    The selection of :func:`model.transport._streamline_counts` as one loop: a tracer whose
+    ``due`` has come is in the layer if its phase has passed its rigid time; otherwise its
+    ``due`` becomes its entry time into the layer less one step.
+    """
+    n = due.size
+    layer = np.empty(n, dtype=np.intp)
+    phases = np.empty(n)
+    m = 0
+    for k in range(n):
+        if due[k] <= t_s:
+            phase = (tau0[k] + t_s) % period[k]
+            if phase >= t_rigid[k]:
+                layer[m] = k
+                phases[m] = phase
+                m += 1
+            else:
+                due[k] = t_s + (t_rigid[k] - phase) - dt_s
+    return layer[:m], phases[:m]
+
+
+@_compiled
+def in_window(watched: BoolArray, tau0: FloatArray, period: FloatArray, row: IntArray, table: BoolArray,
+              t_s: float) -> BoolArray:
+    """Which tracers are in the window at ``t_s``: the window-table cell of each watched tracer's phase.
+
+    The count of :func:`model.transport._streamline_counts` as one loop (the caller sums the
+    weights of the tracers it marks, so both engines sum the same numbers in the same order).
+    """
+    n = watched.size
+    phases = table.shape[1]
+    inside = np.zeros(n, dtype=np.bool_)
+    for k in range(n):
+        if watched[k]:
+            phase = ((tau0[k] + t_s) % period[k]) / period[k]
+            cell = min(int(phase * phases), phases - 1)
+            inside[k] = table[row[k], cell]
+    return inside
+
+
 def layer_step(sm: Any, grid: Any, flow: Any, layer: IntArray, phase: FloatArray, *, t_s: float, dt_s: float,
                rng: np.random.Generator, seen: BoolArray, tau0: FloatArray, t_rigid: FloatArray,
                period: FloatArray, lines: FloatArray, row: IntArray, watched: BoolArray) -> None:
@@ -254,4 +303,4 @@ def flow_margin_m(flow: Any) -> float:
     return float(WALL_MARGIN_FRACTION * flow.radius_m)
 
 
-__all__ = ["AVAILABLE", "layer_points", "walk", "settle", "layer_step"]
+__all__ = ["AVAILABLE", "layer_points", "walk", "settle", "layer_step", "due_layer", "in_window"]

@@ -27,7 +27,7 @@ from model.params import PRESETS, get_preset
 from model.simulation import corner_markers
 
 
-def _run(flow, material, criterion, n: int, duration_s: float, dt_s: float, engine: str
+def _run(flow, material, criterion, n: int, duration_s: float, dt_s: float | None, engine: str
          ) -> tuple[float, float, transport.DirectTransport]:
     """(CPU s, wall s, result) of one direct transport of n corner tracers (after the start-up slough,
     as ``simulate`` places them)."""
@@ -53,7 +53,8 @@ def main() -> None:
     parser.add_argument("--model", default="parabolic", choices=("parabolic", "characteristics"))
     parser.add_argument("--n-tracers", type=int, default=100_000)
     parser.add_argument("--duration", type=float, default=120.0)
-    parser.add_argument("--dt", type=float, default=transport.DEFAULT_DT_S)
+    parser.add_argument("--dt", type=float, default=None,
+                        help="walk step (s; default: simulate's, model.transport.walk_dt_s)")
     parser.add_argument("--engine", default="auto", choices=("auto", "numpy", "numba", "both"))
     parser.add_argument("--quick", action="store_true", help="only the scaling points, not the full run")
     args = parser.parse_args()
@@ -61,10 +62,15 @@ def main() -> None:
     flow = build_flow_field(args.model, drum=preset.drum, operation=preset.operation, material=preset.material)
     criterion = regime.regime_criterion(preset.drum, preset.operation, preset.material)
     n, d = args.n_tracers, args.duration
+    if args.dt is None:
+        from model.streamline import streamline_map
+
+        grid = transport.diffusivity_grid(flow, grain_diameter_m=preset.material.grain_diameter_m)
+        args.dt = transport.walk_dt_s(streamline_map(flow), grid)
     engines = ["numpy", "numba"] if args.engine == "both" else [args.engine]
     numba_version = walk_kernels.numba.__version__ if walk_kernels.AVAILABLE else "not installed"
     print(f"{platform.python_implementation()} {platform.python_version()}, numpy {np.__version__}, "
-          f"numba {numba_version}; {args.model} {args.preset}, dt {args.dt:g} s; "
+          f"numba {numba_version}; {args.model} {args.preset}, dt {args.dt:.4g} s; "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     if "numba" in engines or (args.engine == "auto" and walk_kernels.AVAILABLE):
         cpu, wall, _ = _run(flow, preset.material, criterion, 1000, 1.0, args.dt, "numba")

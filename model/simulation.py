@@ -34,7 +34,6 @@ from model import ModelError, advect, avalanche, regime, regime_map, rtd, tracer
 from model.flow import build_flow_field
 from model.params import Drum, Material, Operation, resolve_setup
 from model.transport import DEFAULT_DIFFUSION_COEFFICIENT
-from model.transport import DEFAULT_DT_S as DEFAULT_WALK_DT_S
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -110,7 +109,8 @@ class SimulateOptions:
     diffusion_coefficient : f in D = f * shear rate * d^2 (docs/model-transport.md).
     direct_tracers : marker tracers of the direct transport for strip/corner.
     walk_dt_s : step of the direct transport's layer random walk, s (its advection along the
-        streamlines is exact, :mod:`model.streamline`, so this is its only time step).
+        streamlines is exact, :mod:`model.streamline`, so this is its only time step); None
+        (default): :func:`model.transport.walk_dt_s`, the step that resolves the layer.
     window_polygon_m : the analysis window in drum coordinates, m (vertices (x, y)); for the
         pixel window of ``analyze``: ``calibration.to_drum`` of ``window.polygon_px``
         (``blendvision simulate --window FILE --calibration FILE`` does this).
@@ -153,7 +153,7 @@ class SimulateOptions:
     transport: Transport = "direct"
     diffusion_coefficient: float = DEFAULT_DIFFUSION_COEFFICIENT
     direct_tracers: int = DEFAULT_DIRECT_TRACERS
-    walk_dt_s: float = DEFAULT_WALK_DT_S
+    walk_dt_s: float | None = None
     window_polygon_m: tuple[tuple[float, float], ...] | None = None
     window_files: tuple[str, ...] = ()
     window_band_m: tuple[float, float] | None = None
@@ -193,7 +193,8 @@ class SimulateOptions:
             raise ValueError(f"--diffusion-coefficient must be >= 0, got {self.diffusion_coefficient}")
         if self.direct_tracers < 1:
             raise ValueError(f"--direct-tracers must be at least 1, got {self.direct_tracers}")
-        _positive("--walk-dt", self.walk_dt_s)
+        if self.walk_dt_s is not None:
+            _positive("--walk-dt", self.walk_dt_s)
         if self.window_polygon_m is not None and len(self.window_polygon_m) < 3:
             raise ValueError(f"--window: a polygon needs at least 3 vertices, got {len(self.window_polygon_m)}")
         if self.window_polygon_m is not None and self.window_band_m is not None:
@@ -531,6 +532,7 @@ def _direct(o: SimulateOptions, flow: Any, material: Material, half_s: float,
         diffusion_coefficient=o.diffusion_coefficient, dt_s=o.walk_dt_s, series_dt_s=o.series_dt_s,
         start_s=start_s, progress=_bar("transport"))
     info["n_tracers"] = len(markers)
+    info["walk_dt_s"] = rolled.dt_s
     info["window"] = window_info
     info["window_reach"] = _window_reach(rolled)
     info["initial_slough"] = slough
@@ -561,7 +563,9 @@ def _with_direct(details: dict[str, Any], info: dict[str, Any], polygon: np.ndar
     details["cycle_time_apex_spacing_s"] = info["cycle_time"]["cycle_time_s"]
     details["direct_transport"] = {
         "diffusion_coefficient": o.diffusion_coefficient, "n_tracers": info["n_tracers"],
-        "dt_s": o.walk_dt_s, "advection": "exact, along the streamlines (model.streamline)",
+        "dt_s": info.get("walk_dt_s"),  # None in the avalanching regime: model.avalanche has no walk step
+        "dt_source": "--walk-dt" if o.walk_dt_s is not None else "model.transport.walk_dt_s (resolves the layer)",
+        "advection": "exact, along the streamlines (model.streamline)",
         "marker_fraction": info["marker_fraction"], "window_area_m2": info["window_area_m2"],
         "dominant_period_s": info["dominant_period_s"], "level_blend_time_s": info["level_blend_time"],
         "level_criterion": f"running variance < threshold and running mean within "
@@ -834,7 +838,8 @@ class RegimeMapOptions:
     cohesions_pa, rpms : the axes of the map (Pa >= 0; rev/min > 0); every other property is the setup's.
     n_tracers : marker tracers per cell (``--map-tracers``).
     revolutions : run length of a cell in drum revolutions (``--map-revolutions``).
-    steps_per_revolution : transport steps per drum revolution of a rolling cell (``--map-steps-per-revolution``).
+    steps_per_revolution : walk steps per drum revolution of a rolling cell (``--map-steps-per-revolution``);
+        None (default): the step that resolves the cell's layer, as ``simulate``.
     diffusion_coefficient : f in D = f * shear rate * d^2 (docs/model-transport.md).
     half_window_s, series_dt_s, marker_fraction : running window, sampling and marker fraction p.
     seed : seed of the random generator of all cells.
@@ -844,7 +849,7 @@ class RegimeMapOptions:
     rpms: tuple[float, ...] = regime_map.DEFAULT_RPMS
     n_tracers: int = regime_map.DEFAULT_MAP_TRACERS
     revolutions: float = regime_map.DEFAULT_MAP_REVOLUTIONS
-    steps_per_revolution: int = regime_map.DEFAULT_STEPS_PER_REVOLUTION
+    steps_per_revolution: int | None = regime_map.DEFAULT_STEPS_PER_REVOLUTION
     diffusion_coefficient: float = DEFAULT_DIFFUSION_COEFFICIENT
     half_window_s: float = defaults.HALF_WINDOW_S
     series_dt_s: float = rtd.DEFAULT_DT_S
@@ -858,7 +863,7 @@ class RegimeMapOptions:
             raise ValueError(f"--map-rpms must be numbers > 0, got {self.rpms}")
         if self.n_tracers < 1:
             raise ValueError(f"--map-tracers must be at least 1, got {self.n_tracers}")
-        if self.steps_per_revolution < 1:
+        if self.steps_per_revolution is not None and self.steps_per_revolution < 1:
             raise ValueError(f"--map-steps-per-revolution must be at least 1, got {self.steps_per_revolution}")
         _positive("--map-revolutions", self.revolutions)
         for flag, value in (("--half-window-s", self.half_window_s), ("--series-dt", self.series_dt_s),

@@ -67,10 +67,20 @@ DEFAULT_DIFFUSION_COEFFICIENT = 0.025
 #: and levels of eta = y_s / delta across the layer.
 GRID_STATIONS = 401
 GRID_LEVELS = 41
-#: Time step of the layer random walk (s). The advection along the streamlines is exact
-#: (:mod:`model.streamline`), so this is the transport's only step: sqrt(2 D dt) is ~0.1 mm
-#: against a layer of ~20 mm; blend time converged to < 5 % between dt and dt / 2
-#: (tests/test_transport_convergence.py).
+#: The layer random walk's automatic step (:func:`walk_dt_s`). The advection along the
+#: streamlines is exact (:mod:`model.streamline`), so this is the transport's only step, and
+#: it has to resolve the layer twice: in time, at least WALK_STEPS_PER_PASS steps in the
+#: median streamline's passage through the layer (the walk acts at the step times only), and
+#: in space, a typical diffusive step sqrt(2 D dt) (D averaged over the layer) at most
+#: WALK_STEP_OF_LAYER of the thickest layer. Numerical resolution, not physics: measured
+#: (docs/model-transport.md, "Convergence") the blend time moves by < 2 % between this step
+#: and a quarter of it on the parabolic field (~0.16 s, 8 steps of a 1.3 s passage), and by
+#: 5 % on the characteristics field at 0.2 s (~2 steps of its 0.35 s passage), which the rule
+#: gives ~0.045 s; tests/test_transport_convergence.py holds dt against dt / 2 within 5 %.
+WALK_STEPS_PER_PASS = 8
+WALK_STEP_OF_LAYER = 0.05
+#: Step (s) of a run on a bed without a flowing layer: no walk, and the counts (exact rigid
+#: rotation) do not depend on it.
 DEFAULT_DT_S = 0.05
 #: Columns of the direct-transport concentration series before the running metrics.
 COUNT_COLUMNS = ("time_s", "inside_weight_m2", "concentration")
@@ -401,6 +411,22 @@ def window_bed_area_m2(polygon_m: npt.ArrayLike, flow: Any, *, samples: int = 40
     return total * share
 
 
+def walk_dt_s(sm: Any, grid: DiffusivityGrid) -> float:
+    """The layer walk's step (s) that resolves the layer in time and in space.
+
+    ``sm``: the flow's :class:`model.streamline.StreamlineMap`; ``grid``: its
+    :class:`DiffusivityGrid`. The smaller of the median streamline's layer time over
+    :data:`WALK_STEPS_PER_PASS` and the step whose typical diffusive length
+    sqrt(2 D dt), D averaged over the layer's area, is :data:`WALK_STEP_OF_LAYER` of
+    the thickest layer (no such bound without diffusion).
+    """
+    per_pass = float(np.median(sm.level_rows[3])) / WALK_STEPS_PER_PASS
+    thickness = np.asarray(grid.delta_m, dtype=float)
+    mean_d = float(np.sum(grid.d_m2_s.mean(axis=1) * thickness) / np.sum(thickness))
+    in_space = (WALK_STEP_OF_LAYER * float(thickness.max())) ** 2 / (2.0 * mean_d) if mean_d > 0 else math.inf
+    return min(per_pass, in_space)
+
+
 def direct_transport(
     markers: pd.DataFrame,
     flow: Any,
@@ -410,7 +436,7 @@ def direct_transport(
     rng: np.random.Generator,
     grain_diameter_m: float,
     diffusion_coefficient: float = DEFAULT_DIFFUSION_COEFFICIENT,
-    dt_s: float = DEFAULT_DT_S,
+    dt_s: float | None = None,
     series_dt_s: float = 1.0 / 30.0,
     start_s: float = 0.0,
     progress: Callable[[Iterable[int]], Iterable[int]] | None = None,
@@ -428,7 +454,8 @@ def direct_transport(
     rng : the random generator of the walk.
     grain_diameter_m : d of D = f gamma_dot d^2 (m).
     diffusion_coefficient : f (dimensionless); 0 turns diffusion off.
-    dt_s : transport step (s).  series_dt_s : counting interval (s).
+    dt_s : step of the layer walk (s); None: :func:`walk_dt_s` of the flow (the step that
+        resolves the layer).  series_dt_s : counting interval (s).
     start_s : clock time of the initial positions (s), e.g. a seeded frame's time.
     engine : how the layer step runs: ``"numpy"``, ``"numba"`` (the compiled loops of
         :mod:`model.walk_kernels`, ``pip install blendvision[fast]``; same arithmetic and
@@ -438,12 +465,23 @@ def direct_transport(
     -------
     :class:`DirectTransport`; ``counts.time_s = start_s + k * series_dt_s``.
     """
-    for name, value in (("dt_s", dt_s), ("duration_s", duration_s), ("series_dt_s", series_dt_s)):
+    for name, value in (("dt_s", 1.0 if dt_s is None else dt_s), ("duration_s", duration_s),
+                        ("series_dt_s", series_dt_s)):
         if not value > 0 or not math.isfinite(value):
             raise ValueError(f"{name} must be a positive number, got {value!r}")
     if not math.isfinite(start_s):
         raise ValueError(f"start_s must be finite, got {start_s!r}")
     engine = _resolve_engine(engine)
+    tables = None
+    if flow.delta0_m > 0:
+        from model.streamline import streamline_map
+
+        tables = (streamline_map(flow), diffusivity_grid(flow, grain_diameter_m=grain_diameter_m,
+                                                         diffusion_coefficient=diffusion_coefficient))
+        if dt_s is None:
+            dt_s = walk_dt_s(*tables)
+    elif dt_s is None:
+        dt_s = DEFAULT_DT_S  # a rigid bed: no walk, and the counts do not depend on the step
     polygon = np.asarray(window_polygon_m, dtype=float)
     area = window_bed_area_m2(polygon, flow)
     weight = markers["weight"].to_numpy(dtype=float)
@@ -453,12 +491,12 @@ def direct_transport(
     if progress is not None:
         steps = progress(steps)
     layer_steps, reach = 0, None
-    if not flow.delta0_m > 0:
+    if tables is None:
         t, w, x, y = _rigid_counts(markers, flow, polygon, duration_s=n_steps * dt_s, series_dt_s=series_dt_s)
     else:
         t, w, x, y, layer_steps, reach = _streamline_counts(
-            markers, flow, polygon, steps, dt_s=dt_s, duration_s=duration_s, series_dt_s=series_dt_s, rng=rng,
-            grain_diameter_m=grain_diameter_m, diffusion_coefficient=diffusion_coefficient, engine=engine)
+            markers, flow, polygon, steps, tables=tables, dt_s=dt_s, duration_s=duration_s, series_dt_s=series_dt_s,
+            rng=rng, diffusing=diffusion_coefficient > 0, engine=engine)
     t = start_s + t
     counts = pd.DataFrame({"time_s": t, "inside_weight_m2": w, "concentration": w / area},
                           columns=list(COUNT_COLUMNS))
@@ -501,8 +539,8 @@ def _rigid_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, *, dura
 
 
 def _streamline_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, steps: Iterable[int], *,
-                       dt_s: float, duration_s: float, series_dt_s: float, rng: np.random.Generator, grain_diameter_m: float,
-                       diffusion_coefficient: float, engine: Literal["numpy", "numba"]
+                       tables: tuple[Any, DiffusivityGrid], dt_s: float, duration_s: float, series_dt_s: float,
+                       rng: np.random.Generator, diffusing: bool, engine: Literal["numpy", "numba"]
                        ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, int, Any]:
     """Exact advection on the streamlines (:mod:`model.streamline`), the layer walk every step, the window counts.
 
@@ -513,9 +551,8 @@ def _streamline_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, st
     """
     from model import walk_kernels
     from model.reach import window_reach
-    from model.streamline import streamline_map
 
-    sm = streamline_map(flow)
+    sm, grid = tables
     weight = markers["weight"].to_numpy(dtype=float)
     psi, tau0 = sm.from_drum(markers["x_m"].to_numpy(dtype=float), markers["y_m"].to_numpy(dtype=float))
     period, t_rigid = sm.periods_s(psi)
@@ -523,8 +560,6 @@ def _streamline_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, st
     phases = table.shape[1]
     seen: BoolArray = np.asarray(table.any(axis=1), dtype=bool)
     reach = window_reach(sm, table, x_m=markers["x_m"], y_m=markers["y_m"], weights=weight)
-    grid = diffusivity_grid(flow, grain_diameter_m=grain_diameter_m, diffusion_coefficient=diffusion_coefficient)
-    diffusing = diffusion_coefficient > 0
     layer_step = walk_kernels.layer_step if engine == "numba" else _layer_step
 
     # per tracer: its streamline and that streamline's fractional level, kept together so
@@ -534,10 +569,14 @@ def _streamline_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, st
     row = np.rint(level).astype(np.intp)  # nearest window-table row
     watched = seen[row]
     due = np.full(psi.size, -np.inf)  # earliest time a tracer may be in the layer
+    if engine == "numba":
+        bounds = walk_kernels.window_phase_bounds(table)
+        next_look = np.full(psi.size, -np.inf)  # earliest time a tracer may be in the window
 
     def count(t: float) -> float:
-        if engine == "numba":  # the same cells, one compiled loop; the same sum
-            return float(weight[walk_kernels.in_window(watched, tau0, period, row, table, t)].sum())
+        if engine == "numba":  # the same cells, one compiled loop that skips tracers far from the window
+            return float(weight[walk_kernels.in_window(watched, tau0, period, row, table, t, bounds,
+                                                       next_look)].sum())
         near = np.flatnonzero(watched)
         if near.size == 0:
             return 0.0
@@ -577,6 +616,8 @@ def _streamline_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, st
             if layer.size:
                 layer_step(sm, grid, flow, layer, phase, t_s=t, dt_s=dt_s, rng=rng, seen=seen,
                            tau0=tau0, t_rigid=t_rigid, period=period, lines=lines, row=row, watched=watched)
+                if engine == "numba":
+                    next_look[layer] = -np.inf  # a new streamline and phase
     while done < n_counts:
         inside[done] = count(float(count_times[done]))
         done += 1
@@ -612,7 +653,7 @@ def _layer_step(sm: Any, grid: DiffusivityGrid, flow: Any, layer: npt.NDArray[np
 
 def direct_blend(markers: pd.DataFrame, flow: Any, *, window_polygon_m: npt.ArrayLike, duration_s: float,
                  rng: np.random.Generator, grain_diameter_m: float, half_window_s: float,
-                 diffusion_coefficient: float = DEFAULT_DIFFUSION_COEFFICIENT, dt_s: float = DEFAULT_DT_S,
+                 diffusion_coefficient: float = DEFAULT_DIFFUSION_COEFFICIENT, dt_s: float | None = None,
                  series_dt_s: float = 1.0 / 30.0, start_s: float = 0.0,
                  progress: Callable[[Iterable[int]], Iterable[int]] | None = None,
                  engine: Literal["auto", "numpy", "numba"] = "auto"
@@ -686,7 +727,8 @@ def level_blend_time(series: pd.DataFrame, *, marker_fraction: float, half_windo
 
 
 __all__ = [
-    "DEFAULT_DIFFUSION_COEFFICIENT", "DEFAULT_DT_S", "COUNT_COLUMNS", "DiffusivityGrid",
+    "DEFAULT_DIFFUSION_COEFFICIENT", "DEFAULT_DT_S", "WALK_STEPS_PER_PASS", "WALK_STEP_OF_LAYER", "walk_dt_s",
+    "COUNT_COLUMNS", "DiffusivityGrid",
     "DirectTransport", "shear_rate_grid", "diffusivity_grid", "diffuse_step", "window_bed_area_m2",
     "direct_transport", "camera_view_span", "band_window_m", "experiment_window_m",
     "place_on_bed", "direct_blend",

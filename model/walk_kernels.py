@@ -251,22 +251,50 @@ def due_layer(due: FloatArray, tau0: FloatArray, period: FloatArray, t_rigid: Fl
     return layer[:m], phases[:m]
 
 
+def window_phase_bounds(table: BoolArray) -> FloatArray:
+    """(2, rows) first and last phase fraction of each window-table row's in-window cells.
+
+    A row whose cells wrap round phase 0, or with none, gets (0, 1): its tracers are
+    looked at every count.
+    """
+    rows, phases = table.shape
+    bounds = np.empty((2, rows))
+    bounds[0], bounds[1] = 0.0, 1.0
+    for r in range(rows):
+        cells = np.flatnonzero(table[r])
+        if cells.size and not (cells[0] == 0 and cells[-1] == phases - 1):
+            bounds[0, r] = cells[0] / phases
+            bounds[1, r] = (cells[-1] + 1) / phases
+    return bounds
+
+
 @_compiled
 def in_window(watched: BoolArray, tau0: FloatArray, period: FloatArray, row: IntArray, table: BoolArray,
-              t_s: float) -> BoolArray:
+              t_s: float, bounds: FloatArray, next_look: FloatArray) -> BoolArray:
     """Which tracers are in the window at ``t_s``: the window-table cell of each watched tracer's phase.
 
     The count of :func:`model.transport._streamline_counts` as one loop (the caller sums the
     weights of the tracers it marks, so both engines sum the same numbers in the same order).
+    ``bounds``: :func:`window_phase_bounds` of ``table``. ``next_look`` (per tracer, in place;
+    the caller sets it to -inf when a tracer's state changes): the tracer cannot be in its
+    row's phase range before this time, so it is not looked at; a tracer found outside the
+    range gets the time its phase next reaches it, less a margin (a look too early costs only
+    time, so the marks are those of looking at every tracer).
     """
     n = watched.size
     phases = table.shape[1]
     inside = np.zeros(n, dtype=np.bool_)
     for k in range(n):
-        if watched[k]:
+        if watched[k] and t_s >= next_look[k]:
             phase = ((tau0[k] + t_s) % period[k]) / period[k]
-            cell = min(int(phase * phases), phases - 1)
-            inside[k] = table[row[k], cell]
+            r = row[k]
+            lo = bounds[0, r]
+            if phase < lo or phase >= bounds[1, r]:
+                ahead = lo - phase if phase < lo else 1.0 - phase + lo
+                next_look[k] = t_s + (ahead - 1e-6) * period[k]
+            else:
+                cell = min(int(phase * phases), phases - 1)
+                inside[k] = table[r, cell]
     return inside
 
 
@@ -303,4 +331,4 @@ def flow_margin_m(flow: Any) -> float:
     return float(WALL_MARGIN_FRACTION * flow.radius_m)
 
 
-__all__ = ["AVAILABLE", "layer_points", "walk", "settle", "layer_step", "due_layer", "in_window"]
+__all__ = ["AVAILABLE", "layer_points", "walk", "settle", "layer_step", "due_layer", "in_window", "window_phase_bounds"]

@@ -114,6 +114,22 @@ def test_the_regime_presets_table_is_what_the_script_gives():
     assert tool.row("oil-0.27") in block.splitlines()
 
 
+def test_the_regime_map_table_is_what_the_script_gives():
+    """docs/model-regime.md's regime map: two of its cells, a rolling and an avalanching one, rerun
+    alone by tools/regime_map_table.py (each cell has its own random generator, so a cell rerun
+    alone is the cell of the whole map; `python tools/regime_map_table.py --write` regenerates it)."""
+    tool = load_tool("regime_map_table")
+    text = (ROOT / "docs" / "model-regime.md").read_text()
+    block = text[text.index(tool.START):text.index(tool.END)]
+    grid = {line.split("|")[1].strip(): [cell.strip() for cell in line.split("|")[2:-1]]
+            for line in block.splitlines() if line.startswith("| ") and not line.startswith("| c (Pa)")}
+    header = [cell.strip() for cell in block.splitlines()[1].split("|")[2:-1]]
+    rows = tool.cells(cohesions_pa=(25.0, 50.0), rpms=(2.0, 4.6))
+    for row in rows.itertuples():
+        assert tool.cell_text(rows.loc[row.Index]) == grid[f"{row.cohesion_pa:g}"][header.index(f"{row.rpm:g}")]
+    assert set(rows["regime"]) == {"rolling", "avalanching"}
+
+
 @pytest.mark.slow
 def test_the_chapter4_table_is_what_the_script_gives():
     """One row of docs/validation.md's chapter-4 table, rerun by tools/chapter4.py (the whole table

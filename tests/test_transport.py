@@ -209,6 +209,16 @@ def test_experiment_window_of_a_swinging_steep_surface_stays_under_it_or_leaves_
     assert (xs <= -flow.geometry.an_m + 1e-9).all()   # on the downhill half
 
 
+def test_no_default_window_under_a_surface_that_swings_too_far_is_a_clear_error():
+    """A band under the mean surface that must also lie under a far steeper one (0.6 rad more) fits
+    nowhere in the drum: the error says so and names the option that sets a window by hand."""
+    preset = get_preset("oil-0.15")
+    flow = build_flow_field("parabolic", drum=preset.drum, operation=preset.operation, material=preset.material)
+    transport.experiment_window_m(flow, steepest_surface_rad=flow.epsilon_rad + 0.4)  # still fits (deeper)
+    with pytest.raises(ValueError, match="no default window fits.*--window-band-m"):
+        transport.experiment_window_m(flow, steepest_surface_rad=flow.epsilon_rad + 0.6)
+
+
 @pytest.mark.parametrize("model", ["parabolic", "characteristics"])
 def test_window_corner_and_slough_of_a_clockwise_drum_are_the_mirror_image(model):
     """The problem is mirror-symmetric: a cw drum's default window and its corner markers after the

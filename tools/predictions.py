@@ -18,15 +18,15 @@ from model import regime, rtd, tracers, transport
 from model.flow import build_flow_field
 from model.params import PRESETS, get_preset, resolve_setup
 from model.reach import window_reach
-from model.simulation import corner_markers
+from model.simulation import DEFAULT_DIRECT_TRACERS, corner_markers
 from model.streamline import streamline_map
 
 #: Chapter 4 (figure 4-11 text): 35 s at 0.10 % oil and ~29 s at 0.15 %, variance < 3 %.
 #: 0.00 % and 0.27 % are plotted (figure 3-7) but not given as numbers in the text.
 MEASURED_BLEND_TIME_S: dict[str, float | None] = {"oil-0.00": None, "oil-0.10": 35.0, "oil-0.15": 29.0,
                                                   "oil-0.27": None}
-#: Settings of the table (a reduced tracer count keeps the check affordable; see the doc).
-N_TRACERS = 4000
+#: Settings of the table: simulate's own tracer count, so a row is what `simulate` gives.
+N_TRACERS = DEFAULT_DIRECT_TRACERS
 DURATION_S = 120.0
 SEED = 0
 

@@ -57,9 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      "Utter & Behringer 2004; see docs/model-transport.md)")
     tra.add_argument("--direct-tracers", type=validation.whole_number, default=DEFAULT_DIRECT_TRACERS, metavar="N",
                      help=f"marker tracers of the direct transport for strip/corner (default {DEFAULT_DIRECT_TRACERS})")
-    tra.add_argument("--walk-dt", type=validation.positive_float, default=transport.DEFAULT_DT_S, metavar="S",
-                     help=f"time step of the layer random walk (s; default {transport.DEFAULT_DT_S:g}); the advection "
-                     "along the streamlines is exact")
+    tra.add_argument("--walk-dt", type=validation.positive_float, default=None, metavar="S",
+                     help="time step of the layer random walk (s; default: the step that resolves the layer, "
+                     f"{transport.WALK_STEPS_PER_PASS} steps per passage and a diffusive step of "
+                     f"{100 * transport.WALK_STEP_OF_LAYER:g} %% of its depth); the advection along the streamlines is exact")
     tra.add_argument("--window", metavar="FILE", help="analysis window of `analyze` (pixels; needs --calibration)")
     tra.add_argument("--calibration", metavar="FILE", help="calibration.json mapping --window to drum coordinates")
     tra.add_argument("--window-band-m", metavar="DEPTH,THICKNESS",
@@ -95,8 +96,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      f"(default {regime_map.DEFAULT_MAP_REVOLUTIONS:g})")
     reg.add_argument("--map-steps-per-revolution", type=validation.whole_number,
                      default=regime_map.DEFAULT_STEPS_PER_REVOLUTION, metavar="N",
-                     help="transport steps per drum revolution in --regime-map cells "
-                     f"(default {regime_map.DEFAULT_STEPS_PER_REVOLUTION})")
+                     help="walk steps per drum revolution in the rolling --regime-map cells (default: the "
+                     "step that resolves each cell's layer, as --walk-dt's)")
     trc = parser.add_argument_group("tracers")
     trc.add_argument("--tracers", default=None, metavar="strip|corner|FILE",
                      help="placement: the vertical strip of eq. 2-84 (a unit impulse; the recycle's default), the "

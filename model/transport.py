@@ -538,6 +538,23 @@ def _rigid_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, *, dura
     return times, inside, x, y
 
 
+def window_phase_bounds(table: npt.NDArray[np.bool_]) -> FloatArray:
+    """(2, rows) first and last phase fraction of each window-table row's in-window cells.
+
+    A row whose cells wrap round phase 0, or with none, gets (0, 1): its tracers are
+    looked at every count.
+    """
+    rows, phases = table.shape
+    bounds = np.empty((2, rows))
+    bounds[0], bounds[1] = 0.0, 1.0
+    for r in range(rows):
+        cells = np.flatnonzero(table[r])
+        if cells.size and not (cells[0] == 0 and cells[-1] == phases - 1):
+            bounds[0, r] = cells[0] / phases
+            bounds[1, r] = (cells[-1] + 1) / phases
+    return bounds
+
+
 def _streamline_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, steps: Iterable[int], *,
                        tables: tuple[Any, DiffusivityGrid], dt_s: float, duration_s: float, series_dt_s: float,
                        rng: np.random.Generator, diffusing: bool, engine: Literal["numpy", "numba"]
@@ -569,18 +586,26 @@ def _streamline_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, st
     row = np.rint(level).astype(np.intp)  # nearest window-table row
     watched = seen[row]
     due = np.full(psi.size, -np.inf)  # earliest time a tracer may be in the layer
-    if engine == "numba":
-        bounds = walk_kernels.window_phase_bounds(table)
-        next_look = np.full(psi.size, -np.inf)  # earliest time a tracer may be in the window
+
+    # a watched tracer is looked at only once its phase may have reached its row's phase range
+    # of the window (``next_look``; reset when the walk moves it): a look too early costs only
+    # time, so the count is that of looking at every tracer every time
+    bounds = window_phase_bounds(table)
+    next_look = np.full(psi.size, -np.inf)
 
     def count(t: float) -> float:
-        if engine == "numba":  # the same cells, one compiled loop that skips tracers far from the window
+        if engine == "numba":  # the same arithmetic as below, one compiled loop
             return float(weight[walk_kernels.in_window(watched, tau0, period, row, table, t, bounds,
                                                        next_look)].sum())
-        near = np.flatnonzero(watched)
+        near = np.flatnonzero(watched & (t >= next_look))
         if near.size == 0:
             return 0.0
         phase = np.mod(tau0[near] + t, period[near]) / period[near]
+        lo, hi = bounds[:, row[near]]
+        away = (phase < lo) | (phase >= hi)
+        ahead = np.where(phase < lo, lo - phase, 1.0 - phase + lo)[away]
+        next_look[near[away]] = t + (ahead - 1e-6) * period[near[away]]
+        near, phase = near[~away], phase[~away]
         cell = np.minimum((phase * phases).astype(np.intp), phases - 1)
         return float(weight[near[table[row[near], cell]]].sum())
 
@@ -616,8 +641,7 @@ def _streamline_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, st
             if layer.size:
                 layer_step(sm, grid, flow, layer, phase, t_s=t, dt_s=dt_s, rng=rng, seen=seen,
                            tau0=tau0, t_rigid=t_rigid, period=period, lines=lines, row=row, watched=watched)
-                if engine == "numba":
-                    next_look[layer] = -np.inf  # a new streamline and phase
+                next_look[layer] = -np.inf  # a new streamline and phase
     while done < n_counts:
         inside[done] = count(float(count_times[done]))
         done += 1

@@ -251,23 +251,6 @@ def due_layer(due: FloatArray, tau0: FloatArray, period: FloatArray, t_rigid: Fl
     return layer[:m], phases[:m]
 
 
-def window_phase_bounds(table: BoolArray) -> FloatArray:
-    """(2, rows) first and last phase fraction of each window-table row's in-window cells.
-
-    A row whose cells wrap round phase 0, or with none, gets (0, 1): its tracers are
-    looked at every count.
-    """
-    rows, phases = table.shape
-    bounds = np.empty((2, rows))
-    bounds[0], bounds[1] = 0.0, 1.0
-    for r in range(rows):
-        cells = np.flatnonzero(table[r])
-        if cells.size and not (cells[0] == 0 and cells[-1] == phases - 1):
-            bounds[0, r] = cells[0] / phases
-            bounds[1, r] = (cells[-1] + 1) / phases
-    return bounds
-
-
 @_compiled
 def in_window(watched: BoolArray, tau0: FloatArray, period: FloatArray, row: IntArray, table: BoolArray,
               t_s: float, bounds: FloatArray, next_look: FloatArray) -> BoolArray:
@@ -275,7 +258,7 @@ def in_window(watched: BoolArray, tau0: FloatArray, period: FloatArray, row: Int
 
     The count of :func:`model.transport._streamline_counts` as one loop (the caller sums the
     weights of the tracers it marks, so both engines sum the same numbers in the same order).
-    ``bounds``: :func:`window_phase_bounds` of ``table``. ``next_look`` (per tracer, in place;
+    ``bounds``: :func:`model.transport.window_phase_bounds` of ``table``. ``next_look`` (per tracer, in place;
     the caller sets it to -inf when a tracer's state changes): the tracer cannot be in its
     row's phase range before this time, so it is not looked at; a tracer found outside the
     range gets the time its phase next reaches it, less a margin (a look too early costs only
@@ -331,4 +314,4 @@ def flow_margin_m(flow: Any) -> float:
     return float(WALL_MARGIN_FRACTION * flow.radius_m)
 
 
-__all__ = ["AVAILABLE", "layer_points", "walk", "settle", "layer_step", "due_layer", "in_window", "window_phase_bounds"]
+__all__ = ["AVAILABLE", "layer_points", "walk", "settle", "layer_step", "due_layer", "in_window"]

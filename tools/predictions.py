@@ -85,7 +85,8 @@ def prediction(name: str, *, n_tracers: int = N_TRACERS, model: str = "parabolic
             "at_first_window": info["blend_time"]["at_first_window"],
             "mixed_level": info["mixed_level"], "marker_fraction": info["marker_fraction"],
             "dominant_period_s": info["dominant_period_s"], "epsilon_deg": float(np.degrees(flow.epsilon_rad)),
-            "delta0_mm": 1e3 * flow.delta0_m, "reach_share": reach.marker_share}
+            "delta0_mm": 1e3 * flow.delta0_m, "reach_share": reach.marker_share,
+            "peak_heights": [float(h) for h in info["peaks"]["height"].head(3)]}
 
 
 def _fmt(value: float | None, digits: int = 1) -> str:
@@ -93,8 +94,9 @@ def _fmt(value: float | None, digits: int = 1) -> str:
 
 
 HEADER = ("| model | markers | preset | surface (deg) | delta0 (mm) | markers on window streamlines | "
-          "window mean conc. | dominant period (s) | predicted blend time (s) | with level check (s) | measured (s) |\n"
-          "|---|---|---|---|---|---|---|---|---|---|---|")
+          "window mean conc. | first peaks (conc.) | dominant period (s) | predicted blend time (s) | "
+          "with level check (s) | measured (s) |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def table_rows(names: list[str], *, n_tracers: int = N_TRACERS, model: str = "parabolic",
@@ -108,7 +110,8 @@ def table_rows(names: list[str], *, n_tracers: int = N_TRACERS, model: str = "pa
             bt = f"<= {bt} (first window)"
         measured = MEASURED_BLEND_TIME_S.get(name)
         lines.append(f"| {model} | {placement} | {name} | {p['epsilon_deg']:.1f} | {p['delta0_mm']:.1f} | "
-                     f"{p['reach_share']:.2f} | {p['mixed_level']:.4f} | {_fmt(p['dominant_period_s'], 2)} | {bt} | "
+                     f"{p['reach_share']:.2f} | {p['mixed_level']:.4f} | "
+                     f"{', '.join(f'{h:.2f}' for h in p['peak_heights']) or '-'} | {_fmt(p['dominant_period_s'], 2)} | {bt} | "
                      f"{_fmt(p['level_blend_time_s'])} | "
                      f"{_measured_cell(name, measured)} |")
     return lines

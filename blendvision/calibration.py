@@ -14,7 +14,8 @@ matrix) and the reference points it was fitted from. Three ways to build one:
   than unknowns the map is the least-squares fit (``numpy.linalg.lstsq``) and
   the root-mean-square residual, in pixels, is reported.
 * :func:`from_bed_reference`: the dissertation's two reference points, the
-  upper corner of the bed at the wall and the bottom of the drum, with the
+  corner of the bed at the wall to the right of the drum bottom (chapter 4's
+  "upper right hand corner of the material") and the bottom of the drum, with the
   drum radius from Eq. 4-1 (r = an / sin beta0). This is how tables 4-1 and
   4-2 were made.
 
@@ -360,8 +361,10 @@ def from_bed_reference(
 ) -> Calibration:
     """The dissertation's calibration (tables 4-1, 4-2) from the bed corner and the drum bottom.
 
-    corner_x_px: column of the upper corner of the bed, where the free surface
-    meets the wall; bottom_px: (column, row) of the bottom of the drum; an_m,
+    corner_x_px: column of the bed's corner to the right of the bottom (in the upright
+    view), where the free surface meets the wall: the surface's upper end when
+    ``surface_angle_rad`` > 0 (rising to the right), its lower end when < 0 (chapter
+    4's camera saw the lower end); bottom_px: (column, row) of the bottom of the drum; an_m,
     beta0_rad: half surface length (m) and half chord angle of the bed
     (``model.bed``). The drum radius is Eq. 4-1, r = an / sin(beta0).
 

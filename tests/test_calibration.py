@@ -188,6 +188,26 @@ def test_bed_reference_with_a_tilted_surface_recovers_an_upright_camera():
     assert_allclose(off.rms_residual_px, 3.0 / math.sqrt(2.0), rtol=1e-9)
 
 
+def test_bed_reference_on_the_surface_s_lower_end_of_an_inverted_camera():
+    """Chapter 4's camera: inverted (180 deg), looking at the corner where the surface's LOWER end
+    meets the wall. A surface falling to the right (negative angle) puts that corner right of the
+    bottom at beta0 - |eps|; the map is recovered exactly, and reading the same pixel as the upper
+    end (positive angle) gives another scale."""
+    r, fill, eps = 0.0984, 1.0 / 3.0, math.radians(-41.0)
+    beta0 = beta0_from_fill(fill)
+    truth = _true_similarity(math.pi, 4000.0, (650.0, 30.0), mirrored=False)  # inverted, 4000 px/m
+    corner = truth.to_pixel(r * math.sin(beta0 + eps), -r * math.cos(beta0 + eps))
+    bottom = truth.to_pixel(0.0, -r)
+    assert corner[0] < bottom[0]  # inverted: the right-hand corner shows left of the bottom
+    args = (float(corner[0]), (float(bottom[0]), float(bottom[1])))
+    cal = from_bed_reference(*args, an_m=r * math.sin(beta0), beta0_rad=beta0, surface_angle_rad=eps,
+                             corner_y_px=float(corner[1]))
+    assert_allclose(np.asarray(cal.matrix_px_to_m), np.asarray(truth.matrix_px_to_m), rtol=1e-9, atol=1e-12)
+    assert_allclose(cal.rms_residual_px, 0.0, atol=1e-8)
+    upper = from_bed_reference(*args, an_m=r * math.sin(beta0), beta0_rad=beta0, surface_angle_rad=-eps)
+    assert upper.px_per_m == pytest.approx(4000.0 * math.sin(beta0 + eps) / math.sin(beta0 - eps))
+
+
 def test_drum_mask_area_and_outline():
     cal = _true_similarity(0.4, 1000.0, (330.0, 200.0), mirrored=False)  # r = 100 px
     mask = cal.drum_mask((640, 400))

@@ -57,7 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     form.add_argument("--mirrored", action="store_true",
                       help="the frame is a mirror image of the end-wall view (one flip left undone)")
     form.add_argument("--corner", metavar="PX[,PY]",
-                      help="upper corner of the bed at the wall: column (row optional, checked only)")
+                      help="corner of the bed at the wall, right of the drum bottom when upright (the surface's "
+                      "lower end if --surface-angle-deg < 0): column (row optional, checked only)")
     form.add_argument("--bottom", metavar="PX,PY", help="bottom of the drum: column, row")
     add_bed_arguments(parser)
     add_orientation_arguments(parser)

@@ -126,8 +126,12 @@ def regime_map(drum: Drum, operation: Operation, material: Material, *, rng: np.
 
 
 def cell_generator(base_seed: int, cohesion_pa: float, rpm: float) -> np.random.Generator:
-    """The random generator of one map cell: the map's seed and the cell's axes (to 1e-6 Pa, 1e-6 rpm)."""
-    return np.random.default_rng([base_seed, round(cohesion_pa * 1e6), round(rpm * 1e6)])
+    """The random generator of one map cell: the map's seed and the cell's axes (to 1e-6 Pa, 1e-6 rpm).
+
+    The three numbers enter as fixed-width words (two 32-bit words each), so no two cells share a seed.
+    """
+    words = np.array([base_seed, round(cohesion_pa * 1e6), round(rpm * 1e6)], dtype=np.uint64).view(np.uint32)
+    return np.random.default_rng(words)
 
 
 __all__ = ["MAP_COLUMNS", "DEFAULT_COHESIONS_PA", "DEFAULT_RPMS", "DEFAULT_MAP_TRACERS", "DEFAULT_MAP_REVOLUTIONS",

@@ -564,7 +564,9 @@ def _with_direct(details: dict[str, Any], info: dict[str, Any], polygon: np.ndar
     details["direct_transport"] = {
         "diffusion_coefficient": o.diffusion_coefficient, "n_tracers": info["n_tracers"],
         "dt_s": info.get("walk_dt_s"),  # None in the avalanching regime: model.avalanche has no walk step
-        "dt_source": "--walk-dt" if o.walk_dt_s is not None else "model.transport.walk_dt_s (resolves the layer)",
+        "dt_source": ("not used: the avalanching transport (model.avalanche) has no walk step"
+                      if info.get("walk_dt_s") is None else
+                      "--walk-dt" if o.walk_dt_s is not None else "model.transport.walk_dt_s (resolves the layer)"),
         "advection": "exact, along the streamlines (model.streamline)",
         "marker_fraction": info["marker_fraction"], "window_area_m2": info["window_area_m2"],
         "dominant_period_s": info["dominant_period_s"], "level_blend_time_s": info["level_blend_time"],
@@ -574,6 +576,8 @@ def _with_direct(details: dict[str, Any], info: dict[str, Any], polygon: np.ndar
     details["direct_transport"]["initial_slough"] = info.get("initial_slough")
     details["marker_fraction"] = info["marker_fraction"]
     warnings.append(DIRECT_TRANSPORT_WARNING)
+    if info.get("walk_dt_s") is None and o.walk_dt_s is not None:
+        warnings.append(f"--walk-dt {o.walk_dt_s:g} is not used: the avalanching transport has no walk step")
     if reach is not None and reach["window_streamlines_psi_fraction"] is None:
         warnings.append("direct transport: the window lies on no streamline of the bed (it is outside it or "
                         "above the free surface): no marker can ever reach it")

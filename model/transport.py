@@ -63,6 +63,15 @@ BoolArray = npt.NDArray[np.bool_]
 #: twice that along it). Other sources once cited here (Natarajan, Hunt & Taylor 1995; Savage &
 #: Dai 1993) could not be checked for a coefficient (docs/model-transport.md, "Defaults").
 DEFAULT_DIFFUSION_COEFFICIENT = 0.025
+#: Where the layer thins out at the surface's ends, D tapers to zero: full where the layer is at
+#: least TIP_FULL_GRAINS grains deep, zero below TIP_STOP_GRAINS, linear between. A layer a few
+#: grains thick does not sustain a steady shear flow (Pouliquen 1999, Phys. Fluids 11, 542: the
+#: least thickness h_stop of a steady flow down a rough incline is a few grain diameters), so the
+#: continuum D = f gamma_dot d^2 does not apply there; and the walk cannot resolve a layer thinner
+#: than its step: without the taper a uniform cloud piles up at the tips' streamlines (+9 % in the
+#: lowest tenth of the bed's area by psi after 30 s, parabolic oil-0.15; docs/model-transport.md).
+TIP_STOP_GRAINS = 2.0
+TIP_FULL_GRAINS = 4.0
 #: Grid of the diffusivity field in the surface frame: stations along the surface
 #: and levels of eta = y_s / delta across the layer.
 GRID_STATIONS = 401
@@ -73,10 +82,12 @@ GRID_LEVELS = 41
 #: median streamline's passage through the layer (the walk acts at the step times only), and
 #: in space, a typical diffusive step sqrt(2 D dt) (D averaged over the layer) at most
 #: WALK_STEP_OF_LAYER of the thickest layer. Numerical resolution, not physics: measured
-#: (docs/model-transport.md, "Convergence") the blend time moves by < 2 % between this step
-#: and a quarter of it on the parabolic field (~0.16 s, 8 steps of a 1.3 s passage), and by
-#: 5 % on the characteristics field at 0.2 s (~2 steps of its 0.35 s passage), which the rule
-#: gives ~0.045 s; tests/test_transport_convergence.py holds dt against dt / 2 within 5 %.
+#: (docs/model-transport.md, "Convergence"; 20 000 corner tracers, oil-0.15) the parabolic
+#: field's blend time is the same at this step (~0.17 s, 8 steps of a 1.3 s passage) and at a
+#: quarter of it, and the tracers' spread across streamlines changes by 0.7 % at half of it;
+#: the characteristics field's blend time moved by 4-6 % at 0.2 s (~2 steps of its 0.35 s
+#: passage), where the rule gives ~0.047 s. tests/test_transport_convergence.py holds both
+#: against dt / 2.
 WALK_STEPS_PER_PASS = 8
 WALK_STEP_OF_LAYER = 0.05
 #: Step (s) of a run on a bed without a flowing layer: no walk, and the counts (exact rigid
@@ -160,13 +171,16 @@ def diffusivity_grid(flow: Any, *, grain_diameter_m: float,
     With D(x_s, y_s) = G(x_s, eta), eta = y_s / delta(x_s):
     dD/dy_s = G_eta / delta and dD/dx_s = G_x - G_eta eta delta' / delta.
     Derivatives are central differences on the grid (one-sided at its edges).
+    D tapers to zero where the layer is thinner than :data:`TIP_FULL_GRAINS` grains
+    (zero below :data:`TIP_STOP_GRAINS`).
     """
     if not grain_diameter_m > 0:
         raise ValueError(f"grain_diameter_m must be > 0, got {grain_diameter_m!r}")
     if not diffusion_coefficient >= 0 or not math.isfinite(diffusion_coefficient):
         raise ValueError(f"diffusion_coefficient must be a finite number >= 0, got {diffusion_coefficient!r}")
     x_s, delta, eta, gamma = shear_rate_grid(flow, stations=stations, levels=levels)
-    d = diffusion_coefficient * gamma * grain_diameter_m**2
+    taper = np.clip((delta / grain_diameter_m - TIP_STOP_GRAINS) / (TIP_FULL_GRAINS - TIP_STOP_GRAINS), 0.0, 1.0)
+    d = diffusion_coefficient * gamma * grain_diameter_m**2 * taper[:, None]
     g_x = np.gradient(d, x_s, axis=0)
     g_eta = np.gradient(d, eta, axis=1)
     ddelta = np.gradient(delta, x_s)
@@ -422,7 +436,11 @@ def walk_dt_s(sm: Any, grid: DiffusivityGrid) -> float:
     """
     per_pass = float(np.median(sm.level_rows[3])) / WALK_STEPS_PER_PASS
     thickness = np.asarray(grid.delta_m, dtype=float)
-    mean_d = float(np.sum(grid.d_m2_s.mean(axis=1) * thickness) / np.sum(thickness))
+    from scipy.integrate import trapezoid
+
+    # area mean over the layer: trapezoid across it (eta) and along it, each station weighted by its depth
+    across = trapezoid(grid.d_m2_s, grid.eta, axis=1)
+    mean_d = float(trapezoid(across * thickness, grid.x_s_m) / trapezoid(thickness, grid.x_s_m))
     in_space = (WALK_STEP_OF_LAYER * float(thickness.max())) ** 2 / (2.0 * mean_d) if mean_d > 0 else math.inf
     return min(per_pass, in_space)
 
@@ -542,7 +560,9 @@ def window_phase_bounds(table: npt.NDArray[np.bool_]) -> FloatArray:
     """(2, rows) first and last phase fraction of each window-table row's in-window cells.
 
     A row whose cells wrap round phase 0, or with none, gets (0, 1): its tracers are
-    looked at every count.
+    looked at every count. A row whose last cell is in the window gets an upper bound of
+    infinity: a phase of exactly 1.0 (``np.mod`` can return the period itself) falls in
+    that last cell.
     """
     rows, phases = table.shape
     bounds = np.empty((2, rows))
@@ -551,7 +571,7 @@ def window_phase_bounds(table: npt.NDArray[np.bool_]) -> FloatArray:
         cells = np.flatnonzero(table[r])
         if cells.size and not (cells[0] == 0 and cells[-1] == phases - 1):
             bounds[0, r] = cells[0] / phases
-            bounds[1, r] = (cells[-1] + 1) / phases
+            bounds[1, r] = math.inf if cells[-1] == phases - 1 else (cells[-1] + 1) / phases
     return bounds
 
 
@@ -752,6 +772,7 @@ def level_blend_time(series: pd.DataFrame, *, marker_fraction: float, half_windo
 
 __all__ = [
     "DEFAULT_DIFFUSION_COEFFICIENT", "DEFAULT_DT_S", "WALK_STEPS_PER_PASS", "WALK_STEP_OF_LAYER", "walk_dt_s",
+    "TIP_STOP_GRAINS", "TIP_FULL_GRAINS",
     "COUNT_COLUMNS", "DiffusivityGrid",
     "DirectTransport", "shear_rate_grid", "diffusivity_grid", "diffuse_step", "window_bed_area_m2",
     "direct_transport", "camera_view_span", "band_window_m", "experiment_window_m",

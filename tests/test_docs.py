@@ -124,10 +124,11 @@ def test_the_regime_map_table_is_what_the_script_gives():
     grid = {line.split("|")[1].strip(): [cell.strip() for cell in line.split("|")[2:-1]]
             for line in block.splitlines() if line.startswith("| ") and not line.startswith("| c (Pa)")}
     header = [cell.strip() for cell in block.splitlines()[1].split("|")[2:-1]]
-    rows = tool.cells(cohesions_pa=(25.0, 50.0), rpms=(2.0, 4.6))
+    rows = tool.cells(cohesions_pa=(0.0, 25.0), rpms=(2.0, 4.6, 10.0))
     for row in rows.itertuples():
         assert tool.cell_text(rows.loc[row.Index]) == grid[f"{row.cohesion_pa:g}"][header.index(f"{row.rpm:g}")]
     assert set(rows["regime"]) == {"rolling", "avalanching"}
+    assert (rows["regime"] == "rolling").sum() >= 4 and rows["blend_time_s"].notna().sum() >= 4
 
 
 @pytest.mark.slow

@@ -147,3 +147,16 @@ def test_regime_map_cli_and_bad_axis(tmp_path, capsys):
     assert "--map-rpms" in capsys.readouterr().err and not bad.exists()
     assert main(["simulate", "--preset", "oil-0.15", "--regime-map", "--map-revolutions", "0", "--out", str(bad)]) == 2
     assert "--map-revolutions" in capsys.readouterr().err and not bad.exists()
+
+
+def test_regime_map_cells_have_their_own_generators():
+    """A cell's generator depends on the map's seed and on its axes only, with no two cells alike (the
+    axes enter as fixed-width words: 7e-6 Pa at 38654.705665 rpm and 4294.967303 Pa at 9e-6 rpm once
+    drew the same numbers)."""
+    from model.regime_map import cell_generator
+
+    draws = {(c, r): cell_generator(11, c, r).random(4).tolist()
+             for c, r in [(7e-6, 38654.705665), (4294.967303, 9e-6), (0.0, 4.6), (4.6, 0.0), (25.0, 4.6)]}
+    assert len({tuple(v) for v in draws.values()}) == len(draws)
+    assert cell_generator(11, 25.0, 4.6).random(4).tolist() == draws[(25.0, 4.6)]
+    assert cell_generator(12, 25.0, 4.6).random(4).tolist() != draws[(25.0, 4.6)]

@@ -124,3 +124,18 @@ def test_a_steep_avalanching_bed_whose_window_leaves_the_camera_quadrant_says_so
     assert s["window_m"]["in_camera_quadrant"] is False
     assert any(w.startswith("direct transport: no default window fits under the layer in chapter 4's camera quadrant")
                for w in s["warnings"])
+
+
+def test_the_summary_names_the_walk_step_used_or_says_there_is_none():
+    """Rolling: the step given is the step reported. Avalanching: no walk, so no step, and a --walk-dt given
+    is said to be unused (a warning), not silently dropped."""
+    options = SimulateOptions(direct_tracers=300, duration_s=25.0, walk_dt_s=0.07)
+    rolling = simulate_preset("oil-0.15", options=options).summary.to_dict()
+    assert rolling["regime"] == "rolling"
+    assert rolling["direct_transport"]["dt_s"] == 0.07 and rolling["direct_transport"]["dt_source"] == "--walk-dt"
+    assert not any("--walk-dt" in w for w in rolling["warnings"])
+    avalanching = simulate_preset("oil-0.27", options=options).summary.to_dict()
+    assert avalanching["regime"] == "avalanching"
+    assert avalanching["direct_transport"]["dt_s"] is None
+    assert avalanching["direct_transport"]["dt_source"].startswith("not used")
+    assert "--walk-dt 0.07 is not used: the avalanching transport has no walk step" in avalanching["warnings"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 from numpy.testing import assert_allclose
 
@@ -66,6 +67,56 @@ def test_uniform_cloud_stays_uniform_where_d_varies_ito_drift():
         x, y = transport.diffuse_step(x, y, grid=grid, flow=flow, dt_s=0.01, rng=rng)
     counts, _ = np.histogram(y, bins=10, range=(0, delta))
     assert_allclose(counts / (n / 10), 1.0, atol=0.06)
+
+
+def _area_uniform_in_the_layer(flow, n, rng):
+    """Points uniform by area in the flowing layer of ``flow`` (surface frame)."""
+    an = flow.geometry.an_m
+    xs = np.linspace(-2.0 * an, 0.0, 4001)
+    cdf = np.cumsum(np.asarray(flow.thickness(xs), dtype=float))
+    x = np.interp(rng.uniform(0.0, 1.0, n), cdf / cdf[-1], xs)
+    return x, rng.uniform(0.0, 1.0, n) * np.asarray(flow.thickness(x), dtype=float)
+
+
+def test_a_uniform_layer_stays_uniform_under_the_walk_of_the_parabolic_field():
+    """The walk alone on the real layer (oil-0.15, f = 0.025, 20 s of 0.05 s steps): depth stays uniform.
+    Without the taper of D at the thin tips (transport.TIP_STOP_GRAINS) the top tenth gains 4-5 %."""
+    preset = get_preset("oil-0.15")
+    flow = build_flow_field("parabolic", drum=preset.drum, operation=preset.operation, material=preset.material)
+    grid = transport.diffusivity_grid(flow, grain_diameter_m=preset.material.grain_diameter_m)
+    rng = np.random.default_rng(0)
+    n = 100_000
+    x, y = _area_uniform_in_the_layer(flow, n, rng)
+    for _ in range(400):
+        x, y = transport.diffuse_step(x, y, grid=grid, flow=flow, dt_s=0.05, rng=rng)
+    counts, _ = np.histogram(y / np.asarray(flow.thickness(x), dtype=float), bins=10, range=(0.0, 1.0))
+    assert_allclose(counts / (n / 10), 1.0, atol=0.03)
+
+
+def test_a_uniform_cloud_stays_uniform_under_advection_and_the_walk():
+    """The whole transport, area-uniform tracers over the bed (oil-0.15, parabolic, default f and step,
+    30 s): the share in each tenth of the bed's area by streamline (psi) stays within 7.5 %
+    (measured 2026-12-17: within 5.6 %; 8.8 % in the outermost tenth without the taper at the tips)."""
+    from model.streamline import streamline_map
+
+    preset = get_preset("oil-0.15")
+    flow = build_flow_field("parabolic", drum=preset.drum, operation=preset.operation, material=preset.material)
+    sm = streamline_map(flow)
+    rng = np.random.default_rng(3)
+    n = 80_000
+    levels = np.linspace(0.0, sm.psi_max_m2_s, 4001)[1:-1]
+    area = np.cumsum(sm.periods_s(levels)[0])  # dA = dpsi dtau: area below psi ~ cumulative period
+    area /= area[-1]
+    psi = np.interp(rng.uniform(0.0, 1.0, n), area, levels)
+    x, y = sm.positions(psi, rng.uniform(0.0, 1.0, n) * sm.periods_s(psi)[0])
+    markers = pd.DataFrame({"x_m": x, "y_m": y, "weight": np.full(n, 1e-9)})
+    polygon, _ = transport.experiment_window_m(flow)
+    moved = transport.direct_transport(markers, flow, window_polygon_m=polygon, duration_s=30.0,
+                                       rng=np.random.default_rng(1), grain_diameter_m=preset.material.grain_diameter_m)
+    assert moved.layer_steps > 10 * n  # the walk did work
+    after, _ = sm.from_drum(moved.x_m, moved.y_m)
+    counts, _ = np.histogram(np.interp(after, levels, area), bins=10, range=(0.0, 1.0))
+    assert_allclose(counts / (n / 10), 1.0, atol=0.075)
 
 
 def test_no_diffusion_leaves_the_walk_still():

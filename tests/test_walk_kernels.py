@@ -216,3 +216,29 @@ def test_a_numba_that_cannot_be_imported_leaves_the_numpy_step_working(tmp_path)
     assert done.returncode == 0, done.stderr
     assert done.stderr.count("numba is installed but cannot be imported") == 1
     assert "Got NumPy 9.9" in done.stderr
+
+
+def test_the_window_count_skips_no_tracer_it_would_count():
+    """The count looks only at tracers whose phase may have reached their row's stretch of the window;
+    a brute-force look at every tracer marks the same ones, at a phase of exactly 1.0 too (np.mod can
+    return the period itself) and for rows whose window wraps round phase 0."""
+    rng = np.random.default_rng(7)
+    table = np.zeros((4, 16), dtype=bool)
+    table[0, 12:] = True           # up to the last cell
+    table[1, 3:6] = True           # inside
+    table[2, [0, 1, 15]] = True    # wraps round phase 0
+    table[3, [2, 9]] = True        # two pieces
+    bounds = transport.window_phase_bounds(table)
+    n = 4000
+    tau0 = np.concatenate([[-1e-20], rng.uniform(-3.0, 3.0, n - 1)])
+    period = np.concatenate([[1.0], rng.uniform(0.5, 2.0, n - 1)])
+    row = np.concatenate([[0], rng.integers(0, 4, n - 1)]).astype(np.intp)
+    watched = np.ones(n, dtype=bool)
+    next_look = np.full(n, -np.inf)
+    for t in np.concatenate([[0.0], np.cumsum(rng.uniform(0.0, 0.05, 400))]):
+        phase = np.mod(tau0 + t, period) / period
+        brute = table[row, np.minimum((phase * 16).astype(np.intp), 15)]
+        assert_array_equal(walk_kernels.in_window(watched, tau0, period, row, table, float(t), bounds, next_look), brute)
+        moved = rng.random(n) < 0.05  # the walk gives some tracers a new state
+        tau0[moved] += rng.uniform(-0.5, 0.5, moved.sum())
+        next_look[moved] = -np.inf

@@ -69,9 +69,10 @@ DEFAULT_DIFFUSION_COEFFICIENT = 0.025
 #: least thickness h_stop of a steady flow down a rough incline is a few grain diameters), so the
 #: continuum D = f gamma_dot d^2 does not apply there; and the walk cannot resolve a layer thinner
 #: than its step: without the taper a uniform cloud piles up at the tips' streamlines (+9 % in the
-#: lowest tenth of the bed's area by psi after 30 s, parabolic oil-0.15; docs/model-transport.md).
-TIP_STOP_GRAINS = 2.0
-TIP_FULL_GRAINS = 4.0
+#: outermost tenth of the bed's area by psi after 30 s, parabolic oil-0.15; +6.5 % with a taper
+#: from 2 to 4 grains, +2 % with this one; +11 % and +4 % after 120 s; docs/model-transport.md).
+TIP_STOP_GRAINS = 3.0
+TIP_FULL_GRAINS = 6.0
 #: Grid of the diffusivity field in the surface frame: stations along the surface
 #: and levels of eta = y_s / delta across the layer.
 GRID_STATIONS = 401
@@ -84,7 +85,7 @@ GRID_LEVELS = 41
 #: WALK_STEP_OF_LAYER of the thickest layer. Numerical resolution, not physics: measured
 #: (docs/model-transport.md, "Convergence"; 20 000 corner tracers, oil-0.15) the parabolic
 #: field's blend time is the same at this step (~0.17 s, 8 steps of a 1.3 s passage) and at a
-#: quarter of it, and the tracers' spread across streamlines changes by 0.7 % at half of it;
+#: quarter of it, and the tracers' spread across streamlines changes by < 1 % at half of it;
 #: the characteristics field's blend time moved by 4-6 % at 0.2 s (~2 steps of its 0.35 s
 #: passage), where the rule gives ~0.047 s. tests/test_transport_convergence.py holds both
 #: against dt / 2.

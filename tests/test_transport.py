@@ -95,8 +95,9 @@ def test_a_uniform_layer_stays_uniform_under_the_walk_of_the_parabolic_field():
 
 def test_a_uniform_cloud_stays_uniform_under_advection_and_the_walk():
     """The whole transport, area-uniform tracers over the bed (oil-0.15, parabolic, default f and step,
-    30 s): the share in each tenth of the bed's area by streamline (psi) stays within 7.5 %
-    (measured 2026-12-17: within 5.6 %; 8.8 % in the outermost tenth without the taper at the tips)."""
+    30 s): the share in each tenth of the bed's area by streamline (psi) stays within 5 % (measured
+    2026-12-17: 8.8 % more in the outermost tenth without the taper of D at the tips, 6.5 % with a taper
+    from 2 to 4 grains)."""
     from model.streamline import streamline_map
 
     preset = get_preset("oil-0.15")
@@ -116,7 +117,7 @@ def test_a_uniform_cloud_stays_uniform_under_advection_and_the_walk():
     assert moved.layer_steps > 10 * n  # the walk did work
     after, _ = sm.from_drum(moved.x_m, moved.y_m)
     counts, _ = np.histogram(np.interp(after, levels, area), bins=10, range=(0.0, 1.0))
-    assert_allclose(counts / (n / 10), 1.0, atol=0.075)
+    assert_allclose(counts / (n / 10), 1.0, atol=0.05)
 
 
 def test_no_diffusion_leaves_the_walk_still():

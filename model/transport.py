@@ -180,6 +180,12 @@ def diffusivity_grid(flow: Any, *, grain_diameter_m: float,
     if not diffusion_coefficient >= 0 or not math.isfinite(diffusion_coefficient):
         raise ValueError(f"diffusion_coefficient must be a finite number >= 0, got {diffusion_coefficient!r}")
     x_s, delta, eta, gamma = shear_rate_grid(flow, stations=stations, levels=levels)
+    if getattr(flow, "model", "") == "characteristics":
+        # its mesh velocity is noisy across the thin layer and fastest at the interface; with that
+        # profile's own shear rate the walk does not keep a uniform cloud uniform: the depth average
+        from scipy.integrate import trapezoid
+
+        gamma = np.repeat(trapezoid(gamma, eta, axis=1)[:, None], eta.size, axis=1)
     taper = np.clip((delta / grain_diameter_m - TIP_STOP_GRAINS) / (TIP_FULL_GRAINS - TIP_STOP_GRAINS), 0.0, 1.0)
     d = diffusion_coefficient * gamma * grain_diameter_m**2 * taper[:, None]
     g_x = np.gradient(d, x_s, axis=0)

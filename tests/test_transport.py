@@ -93,15 +93,17 @@ def test_a_uniform_layer_stays_uniform_under_the_walk_of_the_parabolic_field():
     assert_allclose(counts / (n / 10), 1.0, atol=0.03)
 
 
-def test_a_uniform_cloud_stays_uniform_under_advection_and_the_walk():
-    """The whole transport, area-uniform tracers over the bed (oil-0.15, parabolic, default f and step,
-    30 s): the share in each tenth of the bed's area by streamline (psi) stays within 5 % (measured
-    2026-12-17: 8.8 % more in the outermost tenth without the taper of D at the tips, 6.5 % with a taper
-    from 2 to 4 grains)."""
+@pytest.mark.parametrize("model", ["parabolic", "characteristics"])
+def test_a_uniform_cloud_stays_uniform_under_advection_and_the_walk(model):
+    """The whole transport, area-uniform tracers over the bed (oil-0.15, default f and step, 30 s): the
+    share in each tenth of the bed's area by streamline (psi) stays within 5 % (measured 2026-12-17,
+    parabolic: 8.8 % more in the outermost tenth without the taper of D at the tips, 6.5 % with a taper
+    from 2 to 4 grains; characteristics: 0.4-1.7 times the share with its mesh profile's own shear rate
+    instead of the depth average)."""
     from model.streamline import streamline_map
 
     preset = get_preset("oil-0.15")
-    flow = build_flow_field("parabolic", drum=preset.drum, operation=preset.operation, material=preset.material)
+    flow = build_flow_field(model, drum=preset.drum, operation=preset.operation, material=preset.material)
     sm = streamline_map(flow)
     rng = np.random.default_rng(3)
     n = 80_000

@@ -21,8 +21,8 @@ from model.streamline import streamline_map
 #: characteristics field (a thinner, faster layer: the walk's step is ~4x shorter there). N
 #: and 4N tracers are compared; the characteristics run needs more: its window sees fewer
 #: markers, and with 2000 of them counting noise delays the variance criterion (measured
-#: 2026-12-17: 15.5, 14.8, 13.2, 12.9, 13.0 s for 2000, 5000, 8000, 20 000 (simulate's
-#: default) and 32 000 tracers).
+#: 2026-12-17, before the tip taper and the depth-averaged shear rate of model.transport: 15.5,
+#: 14.8, 13.2, 12.9, 13.0 s for 2000, 5000, 8000, 20 000 (simulate's default) and 32 000 tracers).
 CASES = [("parabolic", "strip", 2000), ("parabolic", "corner", 2000), ("characteristics", "corner", 8000)]
 
 
@@ -68,7 +68,7 @@ def test_blend_time_converges_in_time_step(model, placement, n):
     # the advection is exact (model.streamline); dt is the random walk's step only, and the
     # default is the step that resolves the layer (model.transport.walk_dt_s). With few corner
     # tracers the variance criterion can jump by a whole cycle on the random draws alone (2000
-    # parabolic, 8000 characteristics: 13.1 s against 14.9 s at the half step), so both run
+    # parabolic, 8000 characteristics: once 13.1 s against 14.9 s at the half step), so both run
     # simulate's own tracer count.
     dt = _default_dt(model)
     assert abs(_blend_time(n, 0.5 * dt, placement, model) / _blend_time(n, dt, placement, model) - 1.0) < 0.05

@@ -539,6 +539,13 @@ def _direct(o: SimulateOptions, flow: Any, material: Material, half_s: float,
     return series, info, polygon, seeded_start, None
 
 
+def _walk_dt_source(o: SimulateOptions, used_s: float | None) -> str:
+    """Where the direct run's walk step came from (``summary.json["direct_transport"]["dt_source"]``)."""
+    if used_s is None:
+        return "not used: the avalanching transport (model.avalanche) has no walk step"
+    return "--walk-dt" if o.walk_dt_s is not None else "model.transport.walk_dt_s (resolves the layer)"
+
+
 def _window_reach(moved: transport.DirectTransport) -> dict[str, Any] | None:
     """The run's :class:`model.reach.WindowReach` for the summary (None without closed streamlines)."""
     return None if moved.window_reach is None else moved.window_reach.to_json()
@@ -564,9 +571,7 @@ def _with_direct(details: dict[str, Any], info: dict[str, Any], polygon: np.ndar
     details["direct_transport"] = {
         "diffusion_coefficient": o.diffusion_coefficient, "n_tracers": info["n_tracers"],
         "dt_s": info.get("walk_dt_s"),  # None in the avalanching regime: model.avalanche has no walk step
-        "dt_source": ("not used: the avalanching transport (model.avalanche) has no walk step"
-                      if info.get("walk_dt_s") is None else
-                      "--walk-dt" if o.walk_dt_s is not None else "model.transport.walk_dt_s (resolves the layer)"),
+        "dt_source": _walk_dt_source(o, info.get("walk_dt_s")),
         "advection": "exact, along the streamlines (model.streamline)",
         "marker_fraction": info["marker_fraction"], "window_area_m2": info["window_area_m2"],
         "dominant_period_s": info["dominant_period_s"], "level_blend_time_s": info["level_blend_time"],

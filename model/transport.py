@@ -183,9 +183,7 @@ def diffusivity_grid(flow: Any, *, grain_diameter_m: float,
     if getattr(flow, "model", "") == "characteristics":
         # its mesh velocity is noisy across the thin layer and fastest at the interface; with that
         # profile's own shear rate the walk does not keep a uniform cloud uniform: the depth average
-        from scipy.integrate import trapezoid
-
-        gamma = np.repeat(trapezoid(gamma, eta, axis=1)[:, None], eta.size, axis=1)
+        gamma = np.repeat(_depth_mean(gamma, eta)[:, None], eta.size, axis=1)
     taper = np.clip((delta / grain_diameter_m - TIP_STOP_GRAINS) / (TIP_FULL_GRAINS - TIP_STOP_GRAINS), 0.0, 1.0)
     d = diffusion_coefficient * gamma * grain_diameter_m**2 * taper[:, None]
     g_x = np.gradient(d, x_s, axis=0)
@@ -195,6 +193,13 @@ def diffusivity_grid(flow: Any, *, grain_diameter_m: float,
     ddy = g_eta / safe
     ddx = g_x - g_eta * eta[None, :] * ddelta[:, None] / safe
     return DiffusivityGrid(x_s, delta, eta, d, ddx, ddy)
+
+
+def _depth_mean(field: FloatArray, eta: FloatArray) -> FloatArray:
+    """Mean across the layer of a (stations, eta levels) field, eta in [0, 1] (trapezoid rule)."""
+    from scipy.integrate import trapezoid
+
+    return np.asarray(trapezoid(field, eta, axis=1) / (eta[-1] - eta[0]), dtype=float)
 
 
 def diffuse_step(x_s: FloatArray, y_s: FloatArray, *, grid: DiffusivityGrid, flow: Any, dt_s: float,
@@ -441,12 +446,12 @@ def walk_dt_s(sm: Any, grid: DiffusivityGrid) -> float:
     sqrt(2 D dt), D averaged over the layer's area, is :data:`WALK_STEP_OF_LAYER` of
     the thickest layer (no such bound without diffusion).
     """
-    per_pass = float(np.median(sm.level_rows[3])) / WALK_STEPS_PER_PASS
-    thickness = np.asarray(grid.delta_m, dtype=float)
     from scipy.integrate import trapezoid
 
-    # area mean over the layer: trapezoid across it (eta) and along it, each station weighted by its depth
-    across = trapezoid(grid.d_m2_s, grid.eta, axis=1)
+    per_pass = float(np.median(sm.level_rows[3])) / WALK_STEPS_PER_PASS
+    thickness = np.asarray(grid.delta_m, dtype=float)
+    # area mean over the layer: across it (eta), then along it with each station weighted by its depth
+    across = _depth_mean(grid.d_m2_s, grid.eta)
     mean_d = float(trapezoid(across * thickness, grid.x_s_m) / trapezoid(thickness, grid.x_s_m))
     in_space = (WALK_STEP_OF_LAYER * float(thickness.max())) ** 2 / (2.0 * mean_d) if mean_d > 0 else math.inf
     return min(per_pass, in_space)
@@ -631,7 +636,7 @@ def _streamline_counts(markers: pd.DataFrame, flow: Any, polygon: FloatArray, st
         lo, hi = bounds[:, row[near]]
         away = (phase < lo) | (phase >= hi)
         ahead = np.where(phase < lo, lo - phase, 1.0 - phase + lo)[away]
-        next_look[near[away]] = t + (ahead - 1e-6) * period[near[away]]
+        next_look[near[away]] = t + (ahead - walk_kernels.NEXT_LOOK_MARGIN) * period[near[away]]
         near, phase = near[~away], phase[~away]
         cell = np.minimum((phase * phases).astype(np.intp), phases - 1)
         return float(weight[near[table[row[near], cell]]].sum())
@@ -779,7 +784,7 @@ def level_blend_time(series: pd.DataFrame, *, marker_fraction: float, half_windo
 
 __all__ = [
     "DEFAULT_DIFFUSION_COEFFICIENT", "DEFAULT_DT_S", "WALK_STEPS_PER_PASS", "WALK_STEP_OF_LAYER", "walk_dt_s",
-    "TIP_STOP_GRAINS", "TIP_FULL_GRAINS",
+    "TIP_STOP_GRAINS", "TIP_FULL_GRAINS", "window_phase_bounds",
     "COUNT_COLUMNS", "DiffusivityGrid",
     "DirectTransport", "shear_rate_grid", "diffusivity_grid", "diffuse_step", "window_bed_area_m2",
     "direct_transport", "camera_view_span", "band_window_m", "experiment_window_m",

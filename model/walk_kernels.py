@@ -226,6 +226,11 @@ def settle(layer: IntArray, xs: FloatArray, ys: FloatArray, thickness: FloatArra
         watched[k] = seen[row[k]]
 
 
+#: How much earlier than its phase reaches its row's stretch of the window a tracer is looked at
+#: again (a fraction of its period): a margin against rounding, shared by both engines' counts.
+NEXT_LOOK_MARGIN = 1e-6
+
+
 @_compiled
 def due_layer(due: FloatArray, tau0: FloatArray, period: FloatArray, t_rigid: FloatArray, t_s: float,
               dt_s: float) -> tuple[IntArray, FloatArray]:
@@ -274,7 +279,7 @@ def in_window(watched: BoolArray, tau0: FloatArray, period: FloatArray, row: Int
             lo = bounds[0, r]
             if phase < lo or phase >= bounds[1, r]:
                 ahead = lo - phase if phase < lo else 1.0 - phase + lo
-                next_look[k] = t_s + (ahead - 1e-6) * period[k]
+                next_look[k] = t_s + (ahead - NEXT_LOOK_MARGIN) * period[k]
             else:
                 cell = min(int(phase * phases), phases - 1)
                 inside[k] = table[r, cell]
@@ -314,4 +319,4 @@ def flow_margin_m(flow: Any) -> float:
     return float(WALL_MARGIN_FRACTION * flow.radius_m)
 
 
-__all__ = ["AVAILABLE", "layer_points", "walk", "settle", "layer_step", "due_layer", "in_window"]
+__all__ = ["AVAILABLE", "layer_points", "walk", "settle", "layer_step", "due_layer", "in_window", "NEXT_LOOK_MARGIN"]

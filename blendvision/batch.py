@@ -28,40 +28,19 @@ import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
-from blendvision.batchplan import Job, Plan
+from blendvision.batchplan import Job, JobOutcome, Plan, Status  # noqa: F401  (Status re-exported)
 
 if TYPE_CHECKING:
     import pandas as pd
 
 log = logging.getLogger(__name__)
 
-Status = Literal["done", "skipped", "failed", "blocked"]
 #: Hidden folder of OUT where jobs are written before they are renamed into place.
 STAGING = ".batch-staging"
 #: Manifest key (under ``parameters``) that marks a folder as a batch job's and records its plan fields.
 MANIFEST_KEY = "batch"
-
-
-@dataclass(frozen=True)
-class JobOutcome:
-    """What became of one job.
-
-    ``status``: "done" (ran in this batch), "skipped" (its folder was up to date),
-    "failed" (its error is ``error``, one line, and ``traceback``) or "blocked" (an input
-    job failed, so it did not run). ``elapsed_s``: wall time of the job on its worker.
-    """
-
-    name: str
-    status: Status
-    elapsed_s: float | None = None
-    error: str | None = None
-    traceback: str | None = None
-
-    @property
-    def ok(self) -> bool:
-        return self.status in ("done", "skipped")
 
 
 @dataclass(frozen=True)
@@ -86,7 +65,7 @@ class BatchResult:
 
 def job_parameters(job: Job) -> dict[str, Any]:
     """What the manifest records beside the options: the job's name, kind, sweep and plan fields."""
-    from blendvision.commands.common import to_jsonable
+    from blendvision.outputs import to_jsonable
 
     return {MANIFEST_KEY: to_jsonable({"job": job.name, "kind": job.kind, "sweep": job.sweep,
                                        "swept": dict(job.swept), "spec": dict(job.spec)})}
@@ -186,7 +165,7 @@ def up_to_date(job: Job, folder: Path) -> bool:
     Inputs are the files listed in the manifest (video, window, tracer table, the compared
     job folders) with their SHA-256 then; each is hashed again now.
     """
-    from blendvision.commands.common import describe_input, to_jsonable
+    from blendvision.outputs import describe_input, to_jsonable
 
     manifest = read_manifest(folder)
     if manifest is None:
@@ -262,7 +241,7 @@ def run_batch(plan: Plan, out_dir: str | os.PathLike[str], *, scheduler: str | N
         Every job's outcome; a failed job does not stop the others.
     """
     from blendvision import batchtable
-    from blendvision.commands.common import check_out_dir
+    from blendvision.outputs import check_out_dir
 
     if scheduler is not None and workers is not None:
         raise ValueError("give --workers (a local cluster) or --scheduler (an existing one), not both")

@@ -49,6 +49,30 @@ class PlanError(ValueError):
     """A bad plan; the message is one line naming the plan file and the field."""
 
 
+#: What became of a job (:class:`JobOutcome`).
+Status = Literal["done", "skipped", "failed", "blocked"]
+
+
+@dataclass(frozen=True)
+class JobOutcome:
+    """What became of one job.
+
+    ``status``: "done" (ran in this batch), "skipped" (its folder was up to date),
+    "failed" (its error is ``error``, one line, and ``traceback``) or "blocked" (an input
+    job failed, so it did not run). ``elapsed_s``: wall time of the job on its worker.
+    """
+
+    name: str
+    status: Status
+    elapsed_s: float | None = None
+    error: str | None = None
+    traceback: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status in ("done", "skipped")
+
+
 @dataclass(frozen=True)
 class Job:
     """One job of a plan: a single library call whose result is saved in ``OUT/<name>/``.

@@ -19,12 +19,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from blendvision.batchplan import Plan
+from blendvision.batchplan import JobOutcome, Plan
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
-
-    from blendvision.batch import JobOutcome
 
 #: The first columns of results.csv; the plan fields of the jobs follow (their union, in plan order).
 RESULT_COLUMNS = (

@@ -56,7 +56,7 @@ class Summary:
     details : mapping
         The command's keys, in the order they are written (documented per command
         in docs/formats.md). Values are JSON-able after
-        :func:`blendvision.commands.common.to_jsonable` (NaN becomes null).
+        :func:`blendvision.outputs.to_jsonable` (NaN becomes null).
     warnings : tuple of str
         One-line warnings about the run (also printed by the CLI).
     """

@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from blendvision import defaults, limits, validation
-from blendvision.commands.common import progress
+from blendvision.progress import progress
 from blendvision.metrics import RunningWindow, blend_variance_threshold
 from blendvision.results import SavedResult, Summary
 from model import ModelError, advect, applicability, avalanche, regime, regime_map, rtd, tracers, transport
@@ -40,7 +40,7 @@ from model.transport import DEFAULT_DIFFUSION_COEFFICIENT
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from blendvision.commands.common import OutputDir
+    from blendvision.outputs import OutputDir
 
 log = logging.getLogger(__name__)
 

@@ -25,7 +25,8 @@ LAYERS: dict[str, int] = {
     "blendvision.results": 0,
     "blendvision.schema": 0,
     "blendvision.figures": 0,
-    "blendvision.commands.common": 0,  # progress, errors, default folders; re-exports blendvision.outputs
+    "blendvision.errors": 0,  # AnalysisError (exit code 1)
+    "blendvision.progress": 0,  # progress bars on a terminal
     "blendvision.outputs": 0,  # the output-folder contract, provenance, SIGTERM
     "blendvision.validation": 0,  # validated option types, strict JSON, CSV errors naming the file
     "blendvision.limits": 0,  # memory bounds checked up front
@@ -76,8 +77,11 @@ def modules() -> dict[str, Path]:
     return found
 
 
-def imports(path: Path, name: str, *, module_level_only: bool) -> set[str]:
-    """Project modules imported by the file (``from a import b`` counts a.b when that is a module)."""
+def imports(path: Path, name: str, *, module_level_only: bool, type_only: bool = False) -> set[str]:
+    """Project modules imported by the file (``from a import b`` counts a.b when that is a module).
+
+    ``type_only``: also the imports under ``if TYPE_CHECKING:`` (never executed, but a cycle there
+    is still two modules that each need the other to be understood)."""
     tree = ast.parse(path.read_text(), filename=str(path))
     known = modules()
     is_package = path.name == "__init__.py"
@@ -86,7 +90,7 @@ def imports(path: Path, name: str, *, module_level_only: bool) -> set[str]:
     def visit(node: ast.AST, top: bool) -> None:
         for child in ast.iter_child_nodes(node):
             inner = top and not isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
-            if isinstance(child, ast.If) and _is_type_checking(child.test):
+            if isinstance(child, ast.If) and _is_type_checking(child.test) and not type_only:
                 continue  # typing only, never executed
             if isinstance(child, ast.Import) and (top or not module_level_only):
                 found.update(a.name for a in child.names)
@@ -116,9 +120,10 @@ def _is_type_checking(test: ast.expr) -> bool:
 LAZY_REEXPORTS = ("blendvision", "model")
 
 
-def graph(*, module_level_only: bool) -> dict[str, set[str]]:
+def graph(*, module_level_only: bool, type_only: bool = False) -> dict[str, set[str]]:
     known = modules()
-    return {name: {m for m in imports(path, name, module_level_only=module_level_only or name in LAZY_REEXPORTS)
+    return {name: {m for m in imports(path, name, module_level_only=module_level_only or name in LAZY_REEXPORTS,
+                                      type_only=type_only)
                    if m in known}
             for name, path in known.items()}
 
@@ -161,9 +166,27 @@ def test_no_import_cycle_even_through_function_level_imports():
     assert cycle is None, " -> ".join(cycle or [])
 
 
+def test_no_import_cycle_even_through_type_only_imports():
+    """``if TYPE_CHECKING:`` imports are edges too: a type-only cycle still ties two modules."""
+    cycle = find_cycle(graph(module_level_only=False, type_only=True))
+    assert cycle is None, " -> ".join(cycle or [])
+
+
+def test_the_library_never_imports_the_command_line():
+    """Only blendvision/cli.py and blendvision/commands/ import blendvision.commands (or cli),
+    at module level, in functions or for typing: the library stands without its CLI."""
+    bad = []
+    for name, targets in graph(module_level_only=False, type_only=True).items():
+        if name == "blendvision.cli" or name.startswith("blendvision.commands"):
+            continue
+        bad += [f"{name} imports {t}" for t in targets
+                if t == "blendvision.cli" or t == "blendvision.commands" or t.startswith("blendvision.commands.")]
+    assert not bad, "\n".join(sorted(bad))
+
+
 def test_no_import_points_up_the_layers():
     upward = []
-    for name, targets in graph(module_level_only=False).items():
+    for name, targets in graph(module_level_only=False, type_only=True).items():
         for target in targets:
             if layer(target) > layer(name):
                 upward.append(f"{name} (layer {layer(name)}) imports {target} (layer {layer(target)})")

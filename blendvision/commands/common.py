@@ -10,11 +10,11 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
+from blendvision.errors import AnalysisError  # noqa: F401  re-exported: the commands' historical home
 from blendvision.outputs import (  # noqa: F401  re-exported: the commands' historical home
     InputChangedError,
     OutputDir,
@@ -25,12 +25,7 @@ from blendvision.outputs import (  # noqa: F401  re-exported: the commands' hist
     sha256_file,
     to_jsonable,
 )
-
-T = TypeVar("T")
-
-
-class AnalysisError(RuntimeError):
-    """The input was valid but the analysis could not produce a result (exit code 1)."""
+from blendvision.progress import progress  # noqa: F401  re-exported
 
 
 def default_out_dir(source: str | os.PathLike, suffix: str) -> Path:
@@ -57,36 +52,6 @@ def check_positive(name: str, value: float | None) -> None:
 def cli_parameters(args: Any) -> dict[str, Any]:
     """The parsed flags of a command (argparse Namespace) for manifest.json."""
     return {k: v for k, v in vars(args).items() if not k.startswith("_") and k != "argv"}
-
-
-def progress(items: Iterable[T], *, total: int | None = None, label: str = "",
-             stream: Any = None) -> Iterator[T]:
-    """Yield ``items`` unchanged, drawing a progress bar on stderr when it is a terminal.
-
-    The bar (tqdm: count, percentage, rate and time left) is off when the stream is not a
-    TTY (files, CI, tests), so logs stay clean. When the iteration stops before the end
-    (Ctrl-C, an error, or the consumer stopping early) the bar ends with "interrupted at
-    N/TOTAL", never as if it had finished. tqdm rather than a hand-written bar: it estimates
-    the rate and time left robustly and redraws correctly on resized terminals.
-    """
-    out = sys.stderr if stream is None else stream
-    if not out.isatty():
-        yield from items
-        return
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, desc=label, file=out, unit="frame" if label in ("analyze", "flow") else "it",
-               dynamic_ncols=True, leave=True)
-    finished = False
-    try:
-        for item in items:
-            bar.update(1)
-            yield item
-        finished = True
-    finally:
-        if not finished:
-            bar.set_postfix_str(f"interrupted at {bar.n}/{total if total else '?'}", refresh=True)
-        bar.close()
 
 
 def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:

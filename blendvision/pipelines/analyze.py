@@ -23,7 +23,8 @@ import numpy as np
 import pandas as pd
 
 from blendvision import defaults, metrics, sanity
-from blendvision.commands.common import AnalysisError, progress
+from blendvision.errors import AnalysisError
+from blendvision.progress import progress
 from blendvision.concentration import color_concentration_series, concentration_series
 from blendvision.markers import MarkerOptions, check_threshold
 from blendvision.metrics import RunningWindow
@@ -35,7 +36,7 @@ from blendvision.window import AnalysisWindow
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from blendvision.commands.common import OutputDir
+    from blendvision.outputs import OutputDir
 
 log = logging.getLogger(__name__)
 

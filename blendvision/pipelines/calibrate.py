@@ -21,7 +21,7 @@ from model.params import EXPERIMENT_DRUM
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from blendvision.commands.common import OutputDir
+    from blendvision.outputs import OutputDir
 
 Point = tuple[float, float]
 

@@ -28,13 +28,13 @@ import numpy as np
 import pandas as pd
 
 from blendvision import __version__, defaults, limits
-from blendvision.commands.common import describe_input, to_jsonable
+from blendvision.outputs import describe_input, to_jsonable
 from blendvision.results import SavedResult, Summary
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from blendvision.commands.common import OutputDir
+    from blendvision.outputs import OutputDir
     from model.compare import PairComparison, Run
 
 log = logging.getLogger(__name__)

@@ -20,13 +20,14 @@ import pandas as pd
 
 from blendvision import opticalflow as of
 from blendvision import surface as sf
-from blendvision.commands.common import AnalysisError, progress
+from blendvision.errors import AnalysisError
+from blendvision.progress import progress
 from blendvision.results import SavedResult, Summary
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from blendvision.commands.common import OutputDir
+    from blendvision.outputs import OutputDir
     from blendvision.video import Frame
 
 log = logging.getLogger(__name__)

@@ -19,7 +19,7 @@ import pandas as pd
 
 from blendvision import defaults, limits
 from blendvision.calibration import Calibration, load_calibration
-from blendvision.commands.common import AnalysisError
+from blendvision.errors import AnalysisError
 from blendvision.concentration import check_threshold
 from blendvision.markers import MarkerOptions
 from blendvision.results import SavedResult, Summary
@@ -41,7 +41,7 @@ from model.params import EXPERIMENT_DRUM, PRESETS
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from blendvision.commands.common import OutputDir
+    from blendvision.outputs import OutputDir
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
+from blendvision.grainmask import GrainScale
 from blendvision.markers import (DEFAULT_THRESHOLD, BedSplit, ColorClasses, MarkerRule, check_threshold,
                                  color_counts, marker_mask)
 from blendvision.window import AnalysisWindow
@@ -59,6 +60,7 @@ def concentration_series(
     threshold: int = DEFAULT_THRESHOLD,
     rule: MarkerRule | None = None,
     bed_split: BedSplit | None = None,
+    grain: GrainScale | None = None,
 ) -> pd.DataFrame:
     """Marker concentration in ``window`` for every frame.
 
@@ -79,6 +81,12 @@ def concentration_series(
         (:meth:`blendvision.markers.BedSplit.bed`) are neither marker nor counted, so
         ``window_px`` is then the bed part of the window in that frame. Frames may then
         also be crops of ``bed_split.read_bbox`` (from the top of the drum interior).
+    grain : GrainScale, optional
+        The grain-scale bed mask (:mod:`blendvision.grainmask`): dark pixels that are gaps
+        between grains, or open drum in the notches of the surface, are neither marker nor
+        counted (``window_px`` is then the grain part of the window). With ``bed_split`` its
+        surface line and a grain's context around the window (read from the read crop) are used;
+        ``marker_px`` and ``window_px`` are then areas in pixels (float: edge pixels in part).
 
     Returns
     -------
@@ -122,11 +130,18 @@ def concentration_series(
         index.append(int(frame.index))
         time_s.append(float(frame.time_s))
         inside = sub_mask if bed is None else sub_mask & bed
+        if grain is not None:  # areas per pixel (float): the grain-scale mask
+            marker_a, grain_a = _grain_split(frame.gray, gray, grain, rule, t, bed_split, window.bbox,
+                                             read_shape is not None and frame.gray.shape == read_shape)
+            markers.append(float(marker_a[inside].sum(dtype=np.float64)))
+            counted.append(float(grain_a[inside].sum(dtype=np.float64)))
+            continue
         marker = rule.mask(gray) if rule is not None else marker_mask(gray, threshold=t)
         markers.append(int(np.count_nonzero(marker & inside)))
         counted.append(int(np.count_nonzero(inside)) if bed_split is not None else window_px)
-    marker_px = np.asarray(markers, dtype=np.int64)
-    counted_px = np.asarray(counted, dtype=np.int64)
+    kind = np.float64 if grain is not None else np.int64
+    marker_px = np.asarray(markers, dtype=kind)
+    counted_px = np.asarray(counted, dtype=kind)
     with np.errstate(divide="ignore", invalid="ignore"):
         concentration = np.where(counted_px > 0, marker_px / np.maximum(counted_px, 1), np.nan)
     return pd.DataFrame(
@@ -139,6 +154,29 @@ def concentration_series(
         },
         columns=list(CONCENTRATION_COLUMNS),
     )
+
+
+def _grain_split(read: np.ndarray, crop: np.ndarray, grain: GrainScale, rule: MarkerRule | None, threshold: int,
+                 bed_split: BedSplit | None, bbox: tuple[int, int, int, int], from_read: bool
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(markers, grain pixels) of the window's box crop by :meth:`GrainScale.split`; from a
+    read crop (``from_read``) with a grain's context around the box and the frame's surface."""
+    def dark_of(g: np.ndarray) -> np.ndarray:
+        return rule.mask(g) if rule is not None else marker_mask(g, threshold=threshold)
+
+    if not from_read or bed_split is None or bed_split.read_bbox is None:
+        return grain.split(crop, dark_of(crop))
+    x0, y0, x1, y1 = bbox
+    rx0, ry0, _, _ = bed_split.read_bbox
+    pad = grain.pad_px
+    h, w = read.shape
+    top, left = max(0, y0 - ry0 - pad), max(0, x0 - rx0 - pad)
+    right = min(w, x1 - rx0 + pad)
+    part = read[top:y1 - ry0, left:right]
+    first = bed_split.first_bed_rows(read, slice(left, right))
+    markers, grain_px = grain.split(part, dark_of(part), None if first is None else first - top)
+    inner = (slice(y0 - ry0 - top, y1 - ry0 - top), slice(x0 - rx0 - left, x1 - rx0 - left))
+    return markers[inner], grain_px[inner]
 
 
 def color_concentration_series(

@@ -734,6 +734,10 @@ class MarkerOptions:
     bed_mask : bool
         Leave out window pixels above each frame's free surface (:class:`BedSplit`) when the
         drum and surface are found in the first frame.
+    grain_mask : bool
+        With ``bed_mask``: also leave out, per frame, the dark gaps between grains and the open
+        drum in the surface's notches (:mod:`blendvision.grainmask`) when the first frame's bed
+        shows such gaps (gray mode).
     """
 
     auto_threshold: bool = False
@@ -746,6 +750,7 @@ class MarkerOptions:
     bed_color: Color | None = None
     gap_color: Color | None = None
     bed_mask: bool = True
+    grain_mask: bool = True
 
     def __post_init__(self) -> None:
         if self.camera_encoding not in ENCODINGS:

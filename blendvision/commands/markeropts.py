@@ -42,6 +42,10 @@ def add_marker_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--no-bed-mask", action="store_true",
                    help="count window pixels above the free surface too (default: when the drum and "
                    "surface are found in the first frame, empty-drum pixels are left out per frame)")
+    g.add_argument("--no-grain-mask", action="store_true",
+                   help="count the dark gaps between grains too (default: when the first frame's bed shows "
+                   "dark gaps between light grains, they and the open drum in the surface's notches are left "
+                   "out per frame; the grain size is estimated or --grain-px)")
 
 
 def marker_options_from_args(args: argparse.Namespace) -> MarkerOptions:
@@ -54,4 +58,5 @@ def marker_options_from_args(args: argparse.Namespace) -> MarkerOptions:
     return mk.MarkerOptions(auto_threshold=args.auto_threshold, camera_encoding=args.camera_encoding,
                             reject_gaps=args.reject_gaps, grain_px=args.grain_px,
                             flat_field=None if args.flat_field is None else str(args.flat_field),
-                            background_px=args.background_px, bed_mask=not args.no_bed_mask, **colours)
+                            background_px=args.background_px, bed_mask=not args.no_bed_mask,
+                            grain_mask=not args.no_grain_mask, **colours)

@@ -406,7 +406,7 @@ def analyze_video(source: str | os.PathLike[str], window: WindowSpec, *,
                 table = color_concentration_series(stream, win, classes, encoding=o.markers.camera_encoding)
             else:
                 table = concentration_series(stream, win, threshold=threshold, rule=setup.rule,
-                                             bed_split=setup.bed_split)
+                                             bed_split=setup.bed_split, grain=setup.grain)
             stats, fps, frame_size, kind = frames.stats, float(frames.fps), frames.frame_size, frames.kind
             reader = frames.reader_record()
         decoder_errors = decoder_log.errors() if decoder_log is not None else {}

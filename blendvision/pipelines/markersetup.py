@@ -18,8 +18,10 @@ from typing import Any
 import cv2
 import numpy as np
 
+from blendvision import grainmask as gm
 from blendvision import markers as mk
 from blendvision import sanity
+from blendvision.grainmask import GrainScale
 from blendvision.window import AnalysisWindow
 
 log = logging.getLogger(__name__)
@@ -37,6 +39,8 @@ class MarkerSetup:
     rule: mk.MarkerRule | None = None
     classes: mk.ColorClasses | None = None
     bed_split: mk.BedSplit | None = None
+    #: The grain-scale bed mask (gaps between grains left out), decided from the first frame.
+    grain: GrainScale | None = None
     record: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     #: Marker pixels of the first frame's window crop (a grain-size estimate).
@@ -123,6 +127,45 @@ def region_markers(setup: MarkerSetup, gray: np.ndarray, *, rgb: np.ndarray | No
     return setup.rule.mask(gray)
 
 
+def _grain_decision(o: mk.MarkerOptions, gray: np.ndarray, drum: Any, line: Any, threshold: int
+                    ) -> tuple[GrainScale | None, dict[str, Any]]:
+    """The grain-scale bed mask from the first frame's whole bed: the grain size (given or
+    estimated) and whether the bed shows dark gaps between its grains (:mod:`blendvision.grainmask`)."""
+    h, w = gray.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    radial = np.hypot(xx - drum.centre_x_px, yy - drum.centre_y_px)
+    depth = line.depth_px(xx.ravel().astype(float), yy.ravel().astype(float)).reshape(h, w)
+    given = o.grain_px
+    d = given if given is not None else gm.grain_size_px(
+        gray, (depth > 0.05 * drum.radius_px) & (radial < 0.95 * drum.radius_px), threshold=threshold)
+    record: dict[str, Any] = {"applied": False, "grain_px": None if d is None else round(float(d), 3),
+                              "grain_px_source": "given (--grain-px)" if given is not None else "estimated",
+                              "method": "blendvision.grainmask"}
+    if d is None:
+        record["reason"] = "no grain size: the bed's texture shows no grain spacing"
+        return None, record
+    region = (depth > d) & (radial < drum.radius_px - d)
+    thin, dark = gm.interstice_share(gray <= threshold, region, d)
+    record.update({"interstice_share": round(thin, 5), "dark_share": round(dark, 5)})
+    if thin < gm.MIN_INTERSTICE_SHARE:
+        record["reason"] = f"the bed's dark gaps are {100 * thin:.2f} % of it (below {100 * gm.MIN_INTERSTICE_SHARE:g} %)"
+        return None, record
+    if dark > 0 and (dark - thin) / dark < gm.MIN_KEPT_DARK_SHARE:
+        record["reason"] = (f"a half-grain disc fits in only {100 * (dark - thin) / dark:.0f} % of the dark pixels: "
+                            f"the grain size {d:.1f} px is not trusted (give --grain-px)")
+        return None, record
+    bed = gray[region]
+    light = bed[bed > threshold + 10]  # clear of the threshold: the light grains' own level
+    darks = bed[bed <= threshold]
+    if light.size == 0 or darks.size == 0:
+        record["reason"] = "no light or no dark pixels in the bed"
+        return None, record
+    grain = GrainScale(float(d), "given" if given is not None else "estimated", dark_gray=float(np.median(darks)),
+                       light_gray=float(np.median(light)), encoding=o.camera_encoding)
+    record.update({"applied": True, **grain.to_json()})
+    return grain, record
+
+
 def marker_setup(options: mk.MarkerOptions, source: str | os.PathLike[str], first_gray: np.ndarray,
                  window: AnalysisWindow, *, threshold: int, orientation: Any = None,
                  rim_px: tuple[tuple[float, float], ...] | None = None) -> MarkerSetup:
@@ -167,6 +210,8 @@ def marker_setup(options: mk.MarkerOptions, source: str | os.PathLike[str], firs
                                         "drum": drum.to_json(), "surface": line.to_json()}
             setup.warnings += sanity.surface_warnings(line, drum, sf.bed_mask(first_gray, drum),
                                                       label="first frame")
+            if o.grain_mask and classes is None:
+                setup.grain, setup.record["grain_mask"] = _grain_decision(o, first_gray, drum, line, threshold)
         except ValueError as exc:
             setup.record["bed_mask"] = None
             log.info("no per-frame bed mask: %s", exc)
@@ -229,7 +274,7 @@ def frame_concentration(setup: MarkerSetup, window: AnalysisWindow, frame: Any, 
             inside = sub
         table = concentration_series([Frame(frame.index, frame.time_s, read)], window,
                                      threshold=rule.threshold if rule is not None else mk.DEFAULT_THRESHOLD,
-                                     rule=rule, bed_split=setup.bed_split)
+                                     rule=rule, bed_split=setup.bed_split, grain=setup.grain)
         crop = full[y0:y1, x0:x1]
         marks = rule.mask(crop) if rule is not None else mk.marker_mask(crop)
         counted[y0:y1, x0:x1] = marks & inside

@@ -162,7 +162,15 @@ def interstice_share(dark: npt.ArrayLike, region: npt.ArrayLike, grain_px: float
 
 
 def _open(dark: npt.NDArray[np.bool_], grain_px: float) -> npt.NDArray[np.bool_]:
-    return cv2.morphologyEx(dark.view(np.uint8), cv2.MORPH_OPEN, _disc(CORE_FRACTION * grain_px)) > 0
+    """Opening of ``dark`` with a disc of :data:`CORE_FRACTION` grains, at any (non-integer)
+    size: the pixels within r of a pixel whose nearest non-dark pixel is farther than r, with
+    r half the core (two Euclidean distance transforms; a kernel of whole pixels would round a
+    4 px core of an 8 px grain to 5 px, 62 % of the grain)."""
+    r = 0.5 * CORE_FRACTION * grain_px
+    inside = cv2.distanceTransform(dark.view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) > r
+    if not inside.any():
+        return np.zeros_like(dark)
+    return cv2.distanceTransform((~inside).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= r
 
 
 @dataclass(frozen=True)

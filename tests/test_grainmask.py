@@ -121,7 +121,7 @@ def test_a_marker_among_light_grains_at_the_surface_is_kept_and_the_open_drum_is
     marker, grain = scale.split(frame, frame <= 70, first)
     # its top, within a quarter grain of the envelope's edge, is taken for a notch (a measured cost: ~22 %)
     assert marker[disc].sum() > 0.7 * disc.sum()
-    assert np.all(grain[disc] > 0.99)
+    assert np.all((grain - marker)[disc] < 0.05)  # never counted as light grain
 
 
 def test_grain_scale_rejects_nonsense():

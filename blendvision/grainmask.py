@@ -46,9 +46,6 @@ RIM_FRACTION = 0.15
 #: (fills a one-grain hole open to the surface: a marker among light grains; 1.5 d leaves the
 #: envelope at most 0.1 d below the tops of touching surface grains).
 ENVELOPE_FRACTION = 1.5
-#: Above that depth a dark pixel inside the envelope is marker only this many grain diameters or
-#: more inside it (the open drum in a notch between surface grains is nearer its edge).
-NOTCH_FRACTION = 0.25
 #: Below the frame's surface line by this many grain diameters every pixel is in the bed (a
 #: cluster of markers there is grain, not open drum).
 DEEP_FRACTION = 0.5
@@ -241,11 +238,8 @@ class GrainScale:
             if not deep.all():
                 envelope = cv2.morphologyEx((~k).view(np.uint8), cv2.MORPH_CLOSE,
                                             _disc(ENVELOPE_FRACTION * self.grain_px))
-                # a notch between surface grains lies inside the envelope too, but within a
-                # fraction of a grain of its edge; a marker among light grains reaches a grain deep
-                inner = cv2.distanceTransform(envelope, cv2.DIST_L2, 3) > NOTCH_FRACTION * self.grain_px
-                marker = marker * (inner | deep)
-                grain = marker + light * ((envelope > 0) | deep)
+                keep = (envelope > 0) | deep
+                marker, grain = marker * keep, grain * keep
         return marker, grain
 
     def to_json(self) -> dict:

@@ -119,8 +119,7 @@ def test_a_marker_among_light_grains_at_the_surface_is_kept_and_the_open_drum_is
     disc = np.hypot(xx - x, yy - y) < 0.45 * drum.grain_px
     frame[disc] = 30
     marker, grain = scale.split(frame, frame <= 70, first)
-    # its top, within a quarter grain of the envelope's edge, is taken for a notch (a measured cost: ~22 %)
-    assert marker[disc].sum() > 0.7 * disc.sum()
+    assert marker[disc].sum() > 0.9 * disc.sum()
     assert np.all((grain - marker)[disc] < 0.05)  # never counted as light grain
 
 

@@ -158,3 +158,11 @@ def test_the_chapter4_table_is_what_the_script_gives():
     assert chapter4.HEADER in block
     assert len([line for line in block.splitlines() if line.startswith("| ")]) == len(chapter4.ROWS) + 1
     assert chapter4.row("parabolic", "sum", "oil-0.15", True) in block.splitlines()
+
+
+def test_the_grain_mask_table_is_what_the_script_gives():
+    """docs/real-footage.md's grain-scale bed mask table, rerun by tools/grain_mask_table.py (about 4 s)."""
+    tool = load_tool("grain_mask_table")
+    text = (ROOT / "docs" / "real-footage.md").read_text()
+    block = text[text.index(tool.START) + len(tool.START):text.index(tool.END)].strip()
+    assert block == tool.table(), "run tools/grain_mask_table.py --write"

@@ -77,6 +77,30 @@ def _video_stream(data: bytes, hdrl: tuple[int, int]) -> int | None:
     return None
 
 
+def header_rate(path: str | os.PathLike) -> float | None:
+    """The frame rate the video stream's ``strh`` states (``dwRate / dwScale``; 0.0 when either
+    is 0), or None when ``path`` is not a RIFF AVI or has no video stream header. FFmpeg, and
+    so OpenCV, reports 25 fps for a stated rate of 0: this is what the file itself says."""
+    path = Path(path)
+    with open(path, "rb") as fh:
+        head = fh.read(12)
+        if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"AVI ":
+            return None
+        fh.seek(12)
+        header = fh.read(12)
+        if len(header) < 12 or header[:4] != b"LIST" or header[8:12] != b"hdrl":
+            return None
+        size = struct.unpack_from("<I", header, 4)[0]
+        hdrl = fh.read(max(0, min(size - 4, 1 << 20)))
+    for fourcc, off, chunk in _chunks(hdrl, 0, len(hdrl)):
+        if fourcc == b"LIST" and hdrl[off:off + 4] == b"strl":
+            for inner, ioff, isize in _chunks(hdrl, off + 4, min(off + chunk, len(hdrl))):
+                if inner == b"strh" and isize >= 28 and hdrl[ioff:ioff + 4] == b"vids":
+                    scale, rate = struct.unpack_from("<II", hdrl, ioff + 20)
+                    return rate / scale if scale and rate else 0.0
+    return None
+
+
 def is_avi(path: str | os.PathLike) -> bool:
     """True if ``path`` starts like a RIFF AVI file."""
     with open(path, "rb") as fh:

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from blendvision.defaults import DECODERS, DECODERS_ENV, decoder_count  # noqa: F401  (their home: defaults)
 from blendvision.video.options import FrameRange
+import blendvision.video.aviindex as _aviindex
 
 log = logging.getLogger(__name__)
 
@@ -231,6 +232,10 @@ def probe_video(path: Path, user_fps: float | None) -> VideoProbe:
     timestamps: Literal["container", "index/fps"] = "index/fps"
     plausible = math.isfinite(container_fps) and MIN_CONTAINER_FPS <= container_fps <= MAX_CONTAINER_FPS
     has_times = t1 is None or (math.isfinite(t0) and math.isfinite(t1) and t1 > t0)
+    stated = _aviindex.header_rate(path) if Path(path).is_file() else None
+    if user_fps is None and stated is not None and not stated > 0:
+        raise ValueError(f"{path} states a frame rate of 0 in its AVI header (the decoder would assume "
+                         f"{container_fps:g} fps); give the true rate with --fps")
     if user_fps is not None:
         fps = user_fps
     elif plausible:

@@ -272,10 +272,12 @@ def test_a_missing_file_in_a_numbered_folder_is_a_gap_not_a_shift(tmp_path):
     assert_allclose([t for _, t, _ in got], [i / 10 for i, _, _ in got])
     gaps = src.stats.gaps
     assert [(g.first_frame, g.last_frame, g.kind, g.frames) for g in gaps] == [(4, 5, "missing", 2)]
+    assert src.stats.frames_missing == 2  # the count agrees with the gaps it lists
     assert_allclose((gaps[0].start_s, gaps[0].end_s), (0.4, 0.5))
     ranged = FrameSource(tmp_path, fps=10.0, frame_range=FrameRange(start_frame=5, stop_frame=9))
     assert [f.index for f in ranged] == [6, 7, 8]
     assert [(g.first_frame, g.last_frame) for g in ranged.stats.gaps] == [(5, 5)]
+    assert ranged.stats.frames_missing == 1
 
 
 def test_gap_runs_split_between_decoders_merge_into_one_gap():

@@ -119,7 +119,7 @@ class SourceStats:
     ``MAX_LISTED_UNREADABLE`` indices are listed. ``timestamp_gaps``: how many such gaps
     (runs of missing frames) the timestamps showed. ``truncated``: the video ended before
     the container's frame count; ``frames_missing`` says by how many frames (within the
-    selected range). ``gaps``: every loss where it happened (:class:`Gap`: true frame range,
+    selected range), plus the files absent from a numbered frame folder (its "missing" gaps). ``gaps``: every loss where it happened (:class:`Gap`: true frame range,
     times, kind), the same for any decoder count; ``frames_garbage``: frames decoded but
     rejected as garbage; ``clock``: where the frame indices came from ("timestamps": the
     container's; "avi-index": the AVI index, because the container's own counter had lost

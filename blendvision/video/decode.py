@@ -374,6 +374,8 @@ class Counters:
     def gap(self, lo: int, hi: int, kind: str = "undecodable") -> None:
         with self.lock:
             self.gap_runs.append((lo, hi, kind))
+            if kind == "missing":  # files absent from a numbered folder: counted where listed
+                self.frames_missing += hi - lo
 
     def gap_count(self) -> int:
         """Runs of undecodable frames; runs that touch (split between decoders) count once."""

@@ -43,6 +43,7 @@ LAYERS: dict[str, int] = {
     "blendvision.markers": 1, "blendvision.video.color": 1, "blendvision.sanity": 1, "blendvision.quality": 1, "blendvision.surface": 1,
     "blendvision.autowindow": 1, "blendvision.opticalflow": 1, "blendvision.calibration": 1,
     "blendvision.seeding": 1, "blendvision.synthetic": 1, "blendvision.synthetic_flow": 1,
+    "blendvision.grainmask": 1,  # the grain-scale bed mask (markers, concentration)
     # 2 pipelines (one call each)
     "blendvision.pipelines": 2, "model.simulation": 2,
     # 3 validation

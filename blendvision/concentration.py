@@ -102,10 +102,10 @@ def concentration_series(
     full_shape = (window.frame_size[1], window.frame_size[0])
     crop_shape = sub_mask.shape
     window_px = window.area_px
-    counted: list[int] = []
+    counted: list[float] = []
     index: list[int] = []
     time_s: list[float] = []
-    markers: list[int] = []
+    markers: list[float] = []
     read_shape = None
     if bed_split is not None and bed_split.read_bbox is not None:
         rx0, ry0, rx1, ry1 = bed_split.read_bbox

@@ -28,6 +28,7 @@ whatever their place), and recorded in ``summary.json`` (``markers.grain_mask``)
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -202,9 +203,10 @@ class GrainScale:
 
     def light_share(self, gray: npt.ArrayLike) -> npt.NDArray[np.float32]:
         """Per pixel, the share of light grain in it (linear light unmixing, 0..1)."""
-        table = self._table()
+        table = self._table
         return table[np.asarray(gray, dtype=np.uint8)]
 
+    @functools.cached_property
     def _table(self) -> npt.NDArray[np.float32]:
         from blendvision.markers import to_linear
 

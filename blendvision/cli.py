@@ -19,6 +19,7 @@ into one line on stderr with the documented exit codes:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
 import os
@@ -26,11 +27,13 @@ import sys
 
 # OpenCV's and FFmpeg's own console messages ("[ WARN:0@...] global cap.cpp ...", "[ffv1 @ ...]")
 # would precede our one-line errors; the library turns their failures into exceptions and
-# counts damaged frames itself. Set OPENCV_LOG_LEVEL / OPENCV_FFMPEG_LOGLEVEL to see them.
+# counts damaged frames itself. OpenCV's are turned off here (set OPENCV_LOG_LEVEL to see them);
+# FFmpeg's are left at OpenCV's default (errors, on descriptor 2), where the analyze pipeline
+# reads the decoder's errors from its one decode, and :func:`main` keeps them off the terminal
+# (``--verbose --verbose`` logs them; blendvision.ffmpeglog).
 os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
-os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET
 import difflib
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from types import ModuleType
 from typing import NoReturn
 
@@ -168,7 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.argv = ["blendvision", *argv]
     prefix = f"blendvision {args.command}: error:"
     try:
-        with terminate_like_interrupt():  # SIGTERM cleans up like Ctrl-C
+        with terminate_like_interrupt(), _ffmpeg_console_muted():  # SIGTERM cleans up like Ctrl-C
             return int(args._run(args) or 0)
     except INPUT_ERRORS as exc:
         if args.debug:
@@ -186,6 +189,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{prefix} interrupted", file=sys.stderr)
         return 130
+
+
+@contextlib.contextmanager
+def _ffmpeg_console_muted() -> Iterator[None]:
+    """FFmpeg's console lines kept off standard error while a command runs (logged at debug level)."""
+    from blendvision.ffmpeglog import DecoderTap
+
+    tap = DecoderTap()
+    try:
+        with tap:
+            yield
+    finally:
+        for message in tap.messages[:20]:
+            logging.getLogger("blendvision.ffmpeg").debug("%s", message)
 
 
 def _one_line(exc: BaseException) -> str:

@@ -231,7 +231,8 @@ def _segments(frames: npt.ArrayLike | None, n: int) -> npt.NDArray[np.int64]:
 
 
 def abrupt_change(histograms: npt.ArrayLike, *, frames: npt.ArrayLike | None = None,
-                  side: int = HISTOGRAM_SIDE_FRAMES) -> npt.NDArray[np.float64]:
+                  side: int = HISTOGRAM_SIDE_FRAMES,
+                  key_frames: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
     """How much each frame's window histogram stands out from both its past and its future.
 
     ``histograms``: per-frame split histograms (:meth:`QualityRecorder.histograms`: the
@@ -252,6 +253,12 @@ def abrupt_change(histograms: npt.ArrayLike, *, frames: npt.ArrayLike | None = N
     neighbour's distance from the ``side`` frames after that (inwards): the same for a
     gradual change, larger for garbage. NaN where a run has fewer than ``2 side + 1`` frames
     (too short for a median on each side).
+
+    ``key_frames`` (one flag per histogram, for an inter-frame stream): a key frame starts a
+    new group of pictures, coded afresh with its own quantisation, and the frames after it are
+    predicted from it: it is compared with its future only, by the first-frame rule above (its
+    distance from the next ``side`` frames against its successor's). A key frame whose damage
+    the later frames inherit is then not seen here; the decoder's log names it.
     """
     h = np.asarray(histograms, dtype=float)
     n = h.shape[0]
@@ -259,12 +266,26 @@ def abrupt_change(histograms: npt.ArrayLike, *, frames: npt.ArrayLike | None = N
     if side < 1:
         raise ValueError(f"side must be >= 1, got {side}")
     seg = _segments(frames, n)
+    keys = None if key_frames is None else np.asarray(key_frames, dtype=bool)
+    if keys is not None and keys.shape != (n,):
+        raise ValueError(f"{keys.size} key-frame flags for {n} histograms")
     for s in np.unique(seg):
         run = np.flatnonzero(seg == s)
         lo, hi = int(run[0]), int(run[-1]) + 1
         if hi - lo >= 2 * side + 1:  # shorter runs: too short for two full sides, no robust medians
             out[lo:hi] = _run_change(h[lo:hi], side)
+            if keys is not None and not keys[lo:hi].all():  # an inter stream: key frames look ahead
+                for k in lo + np.flatnonzero(keys[lo:hi]):
+                    if k + 2 + side <= hi:
+                        out[k] = _first_frame_change(h, int(k), side)
     return out
+
+
+def _first_frame_change(h: npt.NDArray[np.float64], k: int, side: int) -> float:
+    """Frame ``k`` against its future only: its distance from the next ``side`` frames' median,
+    less its successor's distance from the ``side`` frames after that."""
+    after, nxt = np.median(h[k + 1:k + 1 + side], axis=0), np.median(h[k + 2:k + 2 + side], axis=0)
+    return float(_shape_distance(h[k], after) - _shape_distance(h[k + 1], nxt))
 
 
 #: Frames per block of :func:`_run_change` (its temporaries: about side x 64 x 8 bytes a frame).
@@ -293,8 +314,7 @@ def _run_change(h: npt.NDArray[np.float64], side: int) -> npt.NDArray[np.float64
             out[k0] = (min(_shape_distance(h[k0], bb), _shape_distance(h[k0], aa))
                        - 0.5 * _shape_distance(bb, aa))
         elif after.size:  # the first frame of the run
-            nxt = np.median(h[k0 + 2:k0 + 2 + side], axis=0)
-            out[k0] = _shape_distance(h[k0], np.median(after, axis=0)) - _shape_distance(h[k0 + 1], nxt)
+            out[k0] = _first_frame_change(h, k0, side)
         else:  # the last frame of the run
             prev = np.median(h[max(0, k0 - 1 - side):k0 - 1], axis=0)
             out[k0] = _shape_distance(h[k0], np.median(before, axis=0)) - _shape_distance(h[k0 - 1], prev)
@@ -325,9 +345,27 @@ def timestamp_gaps(time_s: npt.ArrayLike, *, gap_factor: float = DEFAULT_GAP_FAC
     return gaps
 
 
+#: Fewest frames of a group (key frames, or the others) whose own median and spread score it.
+MIN_GROUP_FRAMES = 10
+
+
+def _grouped_z(change: npt.NDArray[np.float64], key_frames: npt.ArrayLike | None) -> npt.NDArray[np.float64]:
+    """The histogram change's robust z, key frames and the others each on their own scale."""
+    z = robust_z(change, min_scale=MIN_HISTOGRAM_SCALE)
+    if key_frames is None:
+        return z
+    keys = np.asarray(key_frames, dtype=bool)
+    if keys.shape != change.shape:
+        raise ValueError(f"{keys.size} key-frame flags for {change.size} frames")
+    if min(int(keys.sum()), int((~keys).sum())) >= MIN_GROUP_FRAMES:
+        for group in (keys, ~keys):
+            z[group] = robust_z(change[group], min_scale=MIN_HISTOGRAM_SCALE)
+    return z
+
+
 def flag_frames(
     table: pd.DataFrame, *, z_limit: float = DEFAULT_Z_LIMIT, gap_factor: float = DEFAULT_GAP_FACTOR,
-    histograms: npt.ArrayLike | None = None,
+    histograms: npt.ArrayLike | None = None, key_frames: npt.ArrayLike | None = None,
 ) -> pd.DataFrame:
     """Add :data:`FLAG_COLUMNS` to a quality table (a new frame; the input is not changed).
 
@@ -337,6 +375,12 @@ def flag_frames(
     row, :meth:`QualityRecorder.histograms`; NaN when not given), ``histogram_change_z`` its
     robust z (scale at least :data:`MIN_HISTOGRAM_SCALE`), ``abrupt``: that z above
     ``z_limit``; ``flagged``: any of them.
+
+    ``key_frames`` (one flag per row, for an inter-frame stream): key frames are compared with
+    their future only (:func:`abrupt_change`) and like with like: their z is taken against the
+    key frames' own median and spread, the other frames' against the others' (a key frame's
+    fresh quantisation moves its histogram a little more than a predicted frame's, at every key
+    frame of a clean file), when each group has at least :data:`MIN_GROUP_FRAMES` frames.
     """
     if not z_limit > 0:
         raise ValueError(f"z_limit must be > 0, got {z_limit}")
@@ -357,9 +401,10 @@ def flag_frames(
         hist = np.asarray(histograms, dtype=float)
         if hist.shape[0] != len(out):
             raise ValueError(f"{hist.shape[0]} histograms for a quality table of {len(out)} frames")
-        change = abrupt_change(hist, frames=out["frame"].to_numpy() if "frame" in out else None)
+        change = abrupt_change(hist, frames=out["frame"].to_numpy() if "frame" in out else None,
+                               key_frames=key_frames)
     out["histogram_change"] = change
-    out["histogram_change_z"] = robust_z(change, min_scale=MIN_HISTOGRAM_SCALE)
+    out["histogram_change_z"] = _grouped_z(change, key_frames)
     out["abrupt"] = np.nan_to_num(out["histogram_change_z"].to_numpy(), nan=0.0) > z_limit
     out["flagged"] = out["blurred"] | out["brightness_off"] | out["time_gap"] | out["abrupt"]
     return out

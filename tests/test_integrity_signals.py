@@ -63,7 +63,7 @@ def test_sigterm_during_compare_removes_its_temp_folder(tmp_path):
     reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)  # type: ignore[arg-type]
     reader.start()
     _wait_for(lambda: any("simulating oil-0.15 with the parabolic model" in line for line in lines), proc)
-    time.sleep(0.5)  # into the simulation
+    time.sleep(0.1)  # into the simulation (it takes about half a second: a longer wait races its end)
     proc.send_signal(signal.SIGTERM)
     proc.wait(timeout=60)
     reader.join(timeout=10)

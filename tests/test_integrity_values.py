@@ -272,8 +272,12 @@ def test_without_ffprobe_the_histogram_test_still_flags_what_it_sees(drum_clips,
     monkeypatch.setattr(decoderlog.shutil, "which", lambda name: None)
     summary = _analyze(drum_clips["damaged"], drum_clips["window"], tmp_path / "n", monkeypatch=monkeypatch)
     garbage = summary["garbage_frames"]
-    assert garbage["decoder_errors"] == {"method": "none", "mode": "always", "file_damaged": True, "count": 0,
-                                         "frames": [], "propagated": 0, "messages": {}}
+    errors = garbage.pop("decoder_errors")
+    # the one decode's own log still says that the decoder met errors; without ffprobe they
+    # cannot be placed on frames (a warning says so)
+    assert errors.pop("reported_by_decoder") > 0
+    assert errors == {"method": "none", "mode": "always", "file_damaged": True, "count": 0,
+                      "frames": [], "propagated": 0, "messages": {}}
     assert garbage["frames"] == [120, 251] and summary["frames_garbage"] == 2  # 40, 41 (frozen copies) missed
 
 
@@ -306,7 +310,9 @@ def test_a_bad_decoder_log_mode_exits_2_naming_the_option(drum_clips, tmp_path, 
 def test_decoder_log_modes(drum_clips, tmp_path, monkeypatch):
     clean = _analyze(drum_clips["clean"], drum_clips["window"], tmp_path / "c", monkeypatch=monkeypatch)
     logged = clean["garbage_frames"]["decoder_errors"]
-    assert logged["method"] == "ffprobe -show_log" and logged["count"] == 0 and logged["mode"] == "always"
+    # a clean file: its decoder errors are read from the one decode (no ffprobe, no second decode)
+    assert logged["method"] == "decoder's own log during the decode" and logged["count"] == 0
+    assert logged["mode"] == "always" and logged["reported_by_decoder"] == 0
     # auto: a clean file is decoded once (no log); a damaged one gets the log after the analysis
     auto = _analyze(drum_clips["clean"], drum_clips["window"], tmp_path / "a", "--decoder-log", "auto",
                     monkeypatch=monkeypatch)["garbage_frames"]["decoder_errors"]

@@ -69,10 +69,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "frames before and after them) in the series; default: left out, counted in "
                         "summary.json frames_garbage and listed in gaps")
     parser.add_argument("--decoder-log", choices=("auto", "always", "never"), default="always",
-                        help="read FFmpeg's decoder errors frame by frame with ffprobe (frames it logs an error "
-                        "for are garbage): always (default; a second decode beside the analysis), auto (only "
-                        "when the file shows damage: a gap, an unreadable frame, a frame the histogram test "
-                        "flags; faster, misses damage only the decoder sees), never")
+                        help="read FFmpeg's decoder errors (frames it logs an error for are garbage): always "
+                        "(default; from the decode itself, placed on their frames by ffprobe only when there are "
+                        "any or the file shows damage), auto (ffprobe only when the file shows damage: a gap, an "
+                        "unreadable frame, a frame the histogram test flags; misses damage only the decoder "
+                        "sees), never")
     parser.add_argument("--no-decoder-log", action="store_const", const="never", dest="decoder_log",
                         help="the same as --decoder-log never")
     parser.add_argument("--out", metavar="DIR",

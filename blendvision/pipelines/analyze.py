@@ -85,14 +85,14 @@ class AnalyzeOptions:
         unlike both the frames before and after them
         (:func:`blendvision.quality.abrupt_change`).
     decoder_log : {"auto", "always", "never"}
-        Read FFmpeg's decoder errors frame by frame with ``ffprobe``
-        (:mod:`blendvision.video.decoderlog`; needs ffprobe on PATH, else skipped and
-        recorded as "none"). "always" (default): beside the analysis, for every video; it is
-        a second decode of the file, which costs speed (docs/video.md). "auto": after the
-        analysis, only when the file shows damage (a gap, an unreadable or missing frame, or
-        a frame the histogram test flags), so a clean file is decoded once; damage that only
-        the decoder sees (e.g. a corrupted inter frame the histogram test does not flag) is
-        then missed. "never": not at all.
+        Read FFmpeg's decoder errors (:mod:`blendvision.video.decoderlog`). "always"
+        (default): the messages the decoder writes during the one decode
+        (:class:`~blendvision.video.decoderlog.DecoderTap`); when there are any, or the file
+        shows damage, ``ffprobe`` decodes the file once more to place each on its frame (needs
+        ffprobe on PATH; without it they are counted and a warning says so). "auto": only
+        ffprobe, only when the file shows damage (a gap, an unreadable or missing frame, or a
+        frame the histogram test flags); damage that only the decoder sees is then missed.
+        "never": not at all.
     """
 
     threshold_gray: int = defaults.MARKER_THRESHOLD_GRAY
@@ -251,6 +251,13 @@ class Analysis(SavedResult):
         return [self.source] + ([self.window_source] if self.window_source else [])
 
 
+def _decoder_method(decoder_log: Any, tap: Any) -> str:
+    """How the decoder's errors were read (summary.json ``decoder_errors.method``)."""
+    if decoder_log is not None:
+        return str(decoder_log.method)
+    return "decoder's own log during the decode" if tap.active else "none"
+
+
 def _tainted(logged: list[int], source: Any) -> list[int]:
     """The frames a decoder error at each of ``logged`` spoils: itself and, in an inter-frame
     stream whose key frames are known, every frame up to the next key frame."""
@@ -365,6 +372,7 @@ def analyze_video(source: str | os.PathLike[str], window: WindowSpec, *,
     """
     from blendvision.quality import QualityRecorder, flag_frames, quality_summary
     from blendvision.video import FrameRange, FrameSource, Orientation
+    from blendvision.ffmpeglog import DecoderTap, ffmpeg_logs_to_stderr
     from blendvision.video.decoderlog import DecoderLog
 
     o = options
@@ -395,10 +403,14 @@ def analyze_video(source: str | os.PathLike[str], window: WindowSpec, *,
         read_bbox = setup.bed_split.read_bbox if setup.bed_split is not None else None
         source_cm = probe.with_roi(read_bbox or win.bbox)  # cropped before the gray conversion
     stop_frame = probe.frame_range.stop_index(probe.fps)
-    decoder_log = (DecoderLog(source, fps=probe.fps, stop_frame=stop_frame)
-                   if o.decoder_log == "always" and probe.kind == "video" else None)
+    tap = DecoderTap()
+    tapped = o.decoder_log == "always" and probe.kind == "video" and ffmpeg_logs_to_stderr()
+    decoder_log = None
     try:
-        with source_cm as frames, _opencv_threads(1):
+        with source_cm as frames, _opencv_threads(1), (tap if tapped else contextlib.nullcontext()):
+            if o.decoder_log == "always" and probe.kind == "video" and not tap.active:
+                # FFmpeg's messages cannot be read here: the log by a second decode, beside this one
+                decoder_log = DecoderLog(source, fps=probe.fps, stop_frame=stop_frame)
             stream = progress(_observed(recorder, frames, colour=classes is not None,
                                         crop=None if classes is not None else _crop_to(win.bbox, setup)),
                               total=frames.frame_count if o.step == 1 else None, label="analyze")
@@ -417,14 +429,24 @@ def analyze_video(source: str | os.PathLike[str], window: WindowSpec, *,
         raise ValueError(f"no frames of {source} fall in the requested frame range")
     # the abrupt-change test sets the marker share aside by the gray threshold; colour classes
     # are not a gray split, so there it would take a fast change of the concentration for garbage
-    quality = flag_frames(recorder.table(), histograms=recorder.histograms() if classes is None else None)
+    observed = recorder.table()
+    quality = flag_frames(observed, histograms=recorder.histograms() if classes is None else None,
+                          key_frames=probe.key_frame_flags(observed["frame"].astype(int).tolist()))
     damaged = bool(quality["abrupt"].any() or stats.gaps or stats.frames_unreadable or stats.truncated)
-    if o.decoder_log == "auto" and damaged and probe.kind == "video":
-        decoder_log = DecoderLog(source, fps=probe.fps, stop_frame=stop_frame)  # the second decode, only now
+    # a second decode only to place the decoder's messages on their frames, and only when the
+    # one decode logged errors or the file shows damage ("auto": damage only)
+    reported = len(tap.errors)
+    if decoder_log is None and probe.kind == "video" and (
+            (o.decoder_log == "always" and (reported or damaged)) or (o.decoder_log == "auto" and damaged)):
+        decoder_log = DecoderLog(source, fps=probe.fps, stop_frame=stop_frame)
         try:
             decoder_errors = decoder_log.errors()
         finally:
             decoder_log.close()
+    if reported and (decoder_log is None or decoder_log.method.startswith("none")):
+        log.warning("%s: the decoder reported %d error(s) but without ffprobe they cannot be placed on "
+                    "their frames; only the histogram test flags garbage (first: %s)",
+                    source, reported, tap.errors[0])
     analysed = set(quality["frame"].astype(int).tolist())
     logged = sorted(k for k in decoder_errors if k in analysed)
     tainted = _tainted(logged, probe)  # inter frames after an error reference it: up to the next key frame
@@ -494,8 +516,9 @@ def analyze_video(source: str | os.PathLike[str], window: WindowSpec, *,
         "frames_garbage": stats.frames_garbage + (0 if o.keep_garbage else len(garbage)),
         "garbage_frames": {
             "count": len(garbage), "frames": garbage[:100], "excluded": not o.keep_garbage,
-            "decoder_errors": {"method": decoder_log.method if decoder_log is not None else "none",
+            "decoder_errors": {"method": _decoder_method(decoder_log, tap),
                                "mode": o.decoder_log, "file_damaged": damaged,
+                               "reported_by_decoder": reported if tap.active else None,
                                "count": len(logged), "frames": logged[:100], "propagated": propagated,
                                "messages": {str(k): decoder_errors[k][:3] for k in logged[:20]}},
             "abrupt": {"method": ("window histogram unlike the frames before and after "

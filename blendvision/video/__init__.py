@@ -35,7 +35,7 @@ import logging
 import math
 import os
 import threading
-from collections.abc import Generator, Iterator
+from collections.abc import Generator, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -320,6 +320,15 @@ class FrameSource:
             "frame_size_check": self._size_check.method,
             "opencv": cv2.__version__,
         }
+
+    def key_frame_flags(self, indices: Sequence[int]) -> NDArray[np.bool_] | None:
+        """Per frame index, whether it is a key frame of an inter-frame stream; None when that is
+        not known or every frame is one (intra-only codecs, image folders)."""
+        if self._intra_only or self.kind == "images" or self._keyframes is None:
+            return None
+        at = np.asarray(indices, dtype=np.int64)
+        inside = (at >= 0) & (at < self._keyframes.size)
+        return np.where(inside, self._keyframes[np.clip(at, 0, max(self._keyframes.size - 1, 0))], False)
 
     def next_key_frame(self, index: int) -> int | None:
         """The first key frame after frame ``index`` (``index + 1`` for intra-only codecs, the

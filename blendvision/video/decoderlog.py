@@ -13,6 +13,13 @@ The frame's index is the position of its packet in the AVI index (AVI files, so 
 file keeps the true indices) or its timestamp x fps (other containers). It runs beside the
 analysis (started before the frames are read, collected after), and the result is the same
 for any number of decoders of the analysis itself.
+
+That is a second decode of the whole file. :class:`DecoderTap` makes it unnecessary for a
+clean file: OpenCV's FFmpeg writes its decoder errors (log level "error") to file descriptor 2
+during the one decode that produces the frames; the tap reads them there, frame order
+unknown (FFmpeg's frame threads), and passes every other line through to the terminal. Only
+when the decoder did report errors (or the file shows other damage) does ffprobe run, to place
+each message on its frame.
 """
 
 from __future__ import annotations
@@ -20,20 +27,18 @@ from __future__ import annotations
 import json
 import logging
 import os
-import re
 import shutil
 import subprocess
 import threading
 from pathlib import Path
 
 import blendvision.video.aviindex as _aviindex
+from blendvision.ffmpeglog import ADDRESS as _ADDRESS, DecoderTap  # noqa: F401  (DecoderTap: its home is ffmpeglog)
 
 log = logging.getLogger(__name__)
 
 #: FFmpeg's log level of the messages taken (AV_LOG_ERROR).
 ERROR_LEVEL = 16
-#: The decoder context's address in a message ("[mjpeg @ 0x55f1...] error dc"): differs per run.
-_ADDRESS = re.compile(r"^\[(\w+) @ 0x[0-9a-fA-F]+\]\s*")
 
 
 class DecoderLog:

@@ -260,6 +260,46 @@ def test_turned_png_folder_with_fps_and_rotate_matches_truth(tmp_path, capsys):
     assert s["frame_size"] == list(SIZE)
 
 
+def _png_folder(folder, n=30, *, size_from=None):
+    """``frame_0000.png`` ... of the pulse series; from frame ``size_from`` on, 8 px wider."""
+    window = AnalysisWindow(RECT, SIZE)
+    rng = np.random.default_rng(3)
+    folder.mkdir()
+    for i, c in enumerate(TRUE_C[:n]):
+        gray = render(int(round(c * AREA)), rng, window=window)
+        if size_from is not None and i >= size_from:
+            gray = np.pad(gray, ((0, 0), (0, 8)), constant_values=200)
+        cv2.imwrite(str(folder / f"frame_{i:04d}.png"), gray)
+    return folder
+
+
+def test_a_frame_number_carried_by_two_files_exits_2_naming_both(tmp_path, capsys):
+    folder = _png_folder(tmp_path / "frames")
+    (folder / "frame_5.jpg").write_bytes((folder / "frame_0005.png").read_bytes())
+    out = tmp_path / "res"
+    line = assert_one_line_failure(["analyze", str(folder), "--fps", "30", "--polygon", POLYGON,
+                                    "--half-window", "2", "--out", str(out)], capsys, out,
+                                   match="carry the same frame number 5")
+    assert str(folder / "frame_5.jpg") in line and str(folder / "frame_0005.png") in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frames"]  # nothing written anywhere
+
+
+def test_a_frame_of_another_size_exits_2_naming_the_file_and_both_sizes(tmp_path, capsys):
+    folder = _png_folder(tmp_path / "frames", size_from=12)
+    out = tmp_path / "res"
+    argv = ["analyze", str(folder), "--fps", "30", "--polygon", POLYGON, "--half-window", "2"]
+    line = assert_one_line_failure([*argv, "--out", str(out)], capsys, out,
+                                   match="the frame size changes from 64x36 to 72x36 at frame 12")
+    assert line.startswith(f"blendvision analyze: error: {folder / 'frame_0012.png'}: ")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frames"]
+    code, _, err = run_cli([*argv, "--stop", "12", "--out", str(out)], capsys)  # the first part alone
+    assert code == 0, err
+    s = json.loads((out / "summary.json").read_text())
+    assert (s["frames_read"], s["frames_unreadable"], s["frames_missing"], s["gaps"]) == (12, 0, 0, [])
+    assert_array_equal(pd.read_csv(out / "concentration.csv")["marker_px"],
+                       np.round(TRUE_C[:12] * AREA).astype(int))
+
+
 def test_synthetic_drum_video_gives_its_truth_and_cycle_time(tmp_path, capsys):
     """blendvision.synthetic's drum scene (band window file), lossless FFV1."""
     from blendvision import synthetic

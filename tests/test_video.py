@@ -231,16 +231,62 @@ def test_folder_needs_fps_and_frames(tmp_path):
         FrameSource(bad, fps=5)
 
 
-def test_corrupt_and_odd_images_are_counted_unreadable(tmp_path):
+def test_corrupt_images_are_counted_unreadable(tmp_path):
     for i in range(6):
         cv2.imwrite(str(tmp_path / f"frame_{i}.png"), numbered(i))
     (tmp_path / "frame_2.png").write_bytes(b"\x89PNG broken")
-    cv2.imwrite(str(tmp_path / "frame_4.png"), numbered(4, (H, W + 1)))  # wrong size
+    (tmp_path / "frame_4.png").write_bytes(b"")
     src = FrameSource(tmp_path, fps=10)
     got = list(src)
     assert [f.index for f in got] == [0, 1, 3, 5]
     assert_array_equal(got[2].gray, numbered(3))
     assert (src.stats.frames_unreadable, src.stats.unreadable_indices) == (2, (2, 4))
+    assert [(g.first_frame, g.frames, g.kind) for g in src.stats.gaps] == [(2, 1, "undecodable"),
+                                                                           (4, 1, "undecodable")]
+
+
+@pytest.mark.parametrize("other", ["frame_5.jpg", "frame_0005.tif"])
+def test_two_files_with_one_frame_number_are_refused_naming_both(tmp_path, other):
+    """Which one is frame 5 is not known: no silent switch to the files' order, no frame counted twice."""
+    for i in range(8):
+        cv2.imwrite(str(tmp_path / f"frame_{i:04d}.png"), numbered(i))
+    cv2.imwrite(str(tmp_path / other), numbered(5))
+    with pytest.raises(ValueError, match="same frame number 5") as err:
+        FrameSource(tmp_path, fps=10)
+    message = str(err.value)
+    assert str(tmp_path / "frame_0005.png") in message and str(tmp_path / other) in message
+    assert "more" not in message
+
+
+def test_a_glob_over_two_runs_repeats_every_number_and_is_refused(tmp_path):
+    for run in ("run1", "run2"):
+        (tmp_path / run).mkdir()
+        for i in range(3):
+            cv2.imwrite(str(tmp_path / run / f"frame_{i:04d}.png"), numbered(i))
+    with pytest.raises(ValueError, match=r"run1/frame_0000.png and .*run2/frame_0000.png carry the same "
+                                         r"frame number 0 .*; 2 more file\(s\) repeat a number"):
+        FrameSource(tmp_path / "run*" / "*.png", fps=10)
+
+
+def test_a_frame_of_another_size_is_refused_naming_the_file_and_both_sizes(tmp_path):
+    """Another size is refused, as in a video (docs/guarantees.md), not counted unreadable."""
+    for i in range(8):
+        cv2.imwrite(str(tmp_path / f"frame_{i:04d}.png"), numbered(i, (H, W + 1) if i >= 4 else (H, W)))
+    src = FrameSource(tmp_path, fps=10)
+    with pytest.raises(ValueError) as err:
+        list(src)
+    assert str(err.value).startswith(
+        f"{tmp_path / 'frame_0004.png'}: the frame size changes from {W}x{H} to {W + 1}x{H} at frame 4 "
+        f"(t = 0.400 s); the selected frames of a folder must all have the size of the first one "
+        f"({tmp_path / 'frame_0000.png'})")
+    # each size on its own: the check is against the first selected frame
+    before = FrameSource(tmp_path, fps=10, frame_range=FrameRange(stop_frame=4))
+    assert [f.index for f in before] == [0, 1, 2, 3] and before.frame_size == (W, H)
+    after = FrameSource(tmp_path, fps=10, frame_range=FrameRange(start_s=0.4))
+    assert [f.index for f in after] == [4, 5, 6, 7] and after.frame_size == (W + 1, H)
+    assert after.stats.frames_unreadable == 0 and after.stats.gaps == ()
+    with pytest.raises(ValueError, match=f"frame_0004.png: the frame size changes from {W}x{H} to {W + 1}x{H}"):
+        list(FrameSource(tmp_path, fps=10, frame_range=FrameRange(start_frame=2, step=2)))
 
 
 def test_sixteen_bit_and_bgra_images(tmp_path):

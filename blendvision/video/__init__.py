@@ -161,7 +161,10 @@ class FrameSource:
     as a bare ``VideoCapture``); ``threaded=False`` decodes in the caller's thread.
 
     Raises FileNotFoundError for a missing path, ValueError for a file that is not a
-    readable video, a source with no frames, or an image source without ``fps``.
+    readable video, a source with no frames, an image source without ``fps``, or a numbered
+    frame folder in which two files carry the same frame number. Iterating an image source
+    raises ValueError at a selected image whose size differs from the first selected one's
+    (a video's size changes are refused here, when it is opened).
     """
 
     def __init__(
@@ -183,6 +186,7 @@ class FrameSource:
         self.decoders = decoder_count(decoders)
         user_fps = check_fps(fps)
         self._files: list[Path] = []
+        self._size_from: Path | None = None  # the image whose size every selected image must have
         self._file_indices: list[int] | None = None  # frame numbers from the file names
         self._counters = _decode.Counters(MAX_LISTED_UNREADABLE)
         self._timestamp_source: Literal["container", "index/fps"] = "index/fps"
@@ -213,7 +217,10 @@ class FrameSource:
                 self._clock = "file-numbers"
             self.frame_count: int | None = (len(self._files) if self._file_indices is None
                                             else self._file_indices[-1] + 1)
-            raw_size = imagesource.probe_images(self._files, path)
+            # the selected frames are checked against the first of them (imagesource.iter_images)
+            first = imagesource.first_selected(self._files, fps=self.fps, frame_range=frame_range,
+                                               indices=self._file_indices)
+            self._size_from, raw_size = imagesource.probe_images(self._files, path, first=first)
         elif self.path.is_file():
             self.kind = "video"
             probe = _decode.probe_video(self.path, user_fps)
@@ -371,7 +378,7 @@ class FrameSource:
         images = imagesource.iter_images(
             self._files, fps=self.fps, frame_range=self.frame_range, size=self._raw_size,
             on_unreadable=counters.unreadable, indices=self._file_indices,
-            on_missing=lambda lo, hi: counters.gap(lo, hi, "missing"),
+            on_missing=lambda lo, hi: counters.gap(lo, hi, "missing"), size_from=self._size_from,
         )
         yield from self._frames((index, time_s, self._pixels(image)) for index, time_s, image in images)
 

@@ -142,17 +142,54 @@ def _joined(tmp_path, codec: list[str], ext: str):
     (["-c:v", "mpeg4", "-vtag", "XVID", "-q:v", "3"], "avi"),
     (["-c:v", "libx264", "-pix_fmt", "yuv420p", "-bf", "2"], "ts"),
 ])
-def test_inter_codecs_are_checked_on_their_key_frames_with_ffprobe(tmp_path, codec, ext, monkeypatch):
+def test_inter_codecs_are_checked_on_their_sequence_headers_or_with_ffprobe(tmp_path, codec, ext, monkeypatch):
     joined = _joined(tmp_path, codec, ext)
     with pytest.raises(ValueError, match="160x96 to 200x120 at frame 30 "):
         FrameSource(joined)
     src = FrameSource(joined, frame_range=FrameRange(stop_frame=30))
-    assert src.reader_record()["frame_size_check"] == "ffprobe-keyframes"
-    # without ffprobe such a stream cannot be checked: it is read as before, and the record says so
+    assert src.reader_record()["frame_size_check"] == "sequence-headers"  # read, not decoded
+    # the same change as ffprobe's decode of the key frames finds
+    probed = framesize.ffprobe_keyframe_sizes(joined, 30.0)
+    assert probed is not None
+    assert framesize._changes(probed, 30.0) == framesize.check_frame_sizes(
+        joined, fourcc=b"H264" if ext == "ts" else b"FMP4", fps=30.0).changes
+    # headers that cannot be read: ffprobe decodes the key frames
+    framesize._check.cache_clear()
+    monkeypatch.setattr(framesize._bitstream, "mpeg4_vol_size", lambda data: None)
+    monkeypatch.setattr(framesize._bitstream, "h264_sps_size", lambda data: None)
+    with pytest.raises(ValueError, match="160x96 to 200x120 at frame 30 "):
+        FrameSource(joined)
+    assert FrameSource(joined, frame_range=FrameRange(stop_frame=30)).reader_record()[
+        "frame_size_check"] == "ffprobe-keyframes"
+    # and without ffprobe such a stream cannot be checked: it is read as before, and the record says so
     framesize._check.cache_clear()
     monkeypatch.setattr(framesize.shutil, "which", lambda name: None)
     unchecked = FrameSource(joined)
     assert unchecked.reader_record()["frame_size_check"] == "none"
+    framesize._check.cache_clear()
+
+
+@needs_ffmpeg
+@pytest.mark.parametrize(("codec", "size"), [
+    (["-c:v", "mpeg4", "-vtag", "XVID"], (200, 120)),
+    (["-c:v", "mpeg4", "-vtag", "DIVX", "-vf", "scale=150:98"], (150, 98)),  # not whole macroblocks
+    (["-c:v", "libx264", "-pix_fmt", "yuv420p", "-vf", "scale=150:98"], (150, 98)),  # SPS cropping
+    (["-c:v", "libx264", "-pix_fmt", "yuv444p", "-vf", "scale=150:98"], (150, 98)),  # high 4:4:4
+    (["-c:v", "libx264", "-pix_fmt", "yuv420p", "-flags", "+ildct+ilme", "-x264-params", "interlaced=1",
+      "-vf", "scale=200:120"], (200, 120)),  # field coding: frame_mbs_only = 0
+])
+def test_sequence_headers_state_the_decoded_size(tmp_path, codec, size):
+    from blendvision.video import bitstream
+
+    src = write_video(tmp_path / "src.avi", two_sizes()[30:40], fps=30.0)
+    out = tmp_path / "v.avi"
+    subprocess.run(["ffmpeg", "-hide_banner", "-loglevel", "error", "-y", "-i", str(src), *codec, str(out)], check=True)
+    read = bitstream.h264_sps_size if "libx264" in codec else bitstream.mpeg4_vol_size
+    index = __import__("blendvision.video.aviindex", fromlist=["read_index"]).read_index(out)
+    sizes = framesize.header_sizes_from_avi(out, index, read)
+    decoded = cv2.VideoCapture(str(out)).read()[1].shape[:2][::-1]
+    assert sizes and {s for _, s in sizes} == {size} == {tuple(decoded)}
+    assert bitstream.h264_sps_size(b"\x00\x00\x01\x67\x64") is None  # a truncated SPS: not read
 
 
 # ------------------------------------------------------------------ garbage frames (bit flips)

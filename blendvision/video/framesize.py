@@ -11,10 +11,14 @@ The container header states one size only; the frames' own headers say the truth
   mode) in other containers ("image-headers");
 * codecs whose frames carry no size of their own (FFV1, HuffYUV, raw pixels: the decoder
   takes it from the container header) cannot change size inside a stream ("container");
-* any other codec (H.264, HEVC, MPEG-4, ...): a size can only change at a key frame (a new
-  sequence header), so ``ffprobe`` decodes the key frames only (``-skip_frame nokey``) and
-  reports their sizes, when it is on ``PATH`` ("ffprobe-keyframes"). Without ``ffprobe``
-  such streams are not checked: the reader's record says ``"frame_size_check": "none"``.
+* MPEG-4 Part 2 (XVID, DivX) and H.264: a size can only change with a new sequence header
+  (the VOL header, the SPS), which states it; those headers are read from the key frames'
+  chunks the AVI index lists, or from the demuxer's packets in other containers (OpenCV's raw
+  mode, Annex B), without decoding ("sequence-headers", :mod:`blendvision.video.bitstream`);
+* any other codec (HEVC, VP9, ...), or a stream whose headers that reader cannot read:
+  ``ffprobe`` decodes the key frames only (``-skip_frame nokey``) and reports their sizes,
+  when it is on ``PATH`` ("ffprobe-keyframes"). Without ``ffprobe`` such streams are not
+  checked: the reader's record says ``"frame_size_check": "none"``.
 
 :func:`check_frame_sizes` returns a :class:`SizeCheck` with every change (first frame of
 the new size, its time, the sizes before and after).
@@ -28,6 +32,7 @@ import logging
 import os
 import shutil
 import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +40,7 @@ import cv2
 import numpy as np
 
 import blendvision.video.aviindex as _aviindex
+import blendvision.video.bitstream as _bitstream
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +53,9 @@ DV_FOURCCS = {b"DVSD", b"DV25", b"DVC ", b"DVCP", b"DV50", b"CDVC", b"DVSL"}
 #: Codecs whose frames hold no size: the decoder takes width and height from the container.
 CONTAINER_SIZED_FOURCCS = {b"FFV1", b"Y800", b"GREY", b"HFYU", b"FFVH", b"RGBA", b"\x00\x00\x00\x00", b"DIB ",
                            b"RAW ", b"Y8  "}
+#: MPEG-4 Part 2 and H.264 (OpenCV's CAP_PROP_FOURCC gives the codec's tag, e.g. FMP4, H264).
+MPEG4_FOURCCS = {b"FMP4", b"XVID", b"DIVX", b"DX50", b"MP4V", b"M4S2", b"MP4S"}
+H264_FOURCCS = {b"H264", b"X264", b"AVC1", b"DAVC"}
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: JPEG start-of-frame markers (baseline, progressive, lossless, arithmetic; not DHT/JPG/DAC).
 SOF_MARKERS = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
@@ -76,7 +85,7 @@ class SizeChange:
 @dataclass(frozen=True)
 class SizeCheck:
     """How the frame sizes were checked (``method``: "image-headers", "container",
-    "ffprobe-keyframes", "none"; "images" for a frame folder, whose files are checked one by
+    "sequence-headers", "ffprobe-keyframes", "none"; "images" for a frame folder, whose files are checked one by
     one) and the changes found, in stream order."""
 
     method: str
@@ -182,9 +191,38 @@ def image_sizes_from_avi(path: Path, index: _aviindex.AviIndex) -> list[tuple[in
     return out
 
 
+def header_sizes_from_avi(path: Path, index: _aviindex.AviIndex,
+                          read: Callable[[bytes], Size | None]) -> list[tuple[int, Size]]:
+    """(frame, size) of each key-frame chunk of the AVI index whose sequence header ``read``
+    can read (from its first :data:`HEAD_BYTES` bytes; all chunks when none is flagged key)."""
+    chosen = np.flatnonzero(index.keyframe) if index.keyframe.any() else np.arange(index.offsets.size)
+    out = []
+    with open(path, "rb") as fh:
+        for k in chosen.tolist():
+            length = int(index.sizes[k])
+            if length:
+                fh.seek(int(index.offsets[k]) + 8)
+                size = read(fh.read(min(HEAD_BYTES, length)))
+                if size is not None:
+                    out.append((k, size))
+    return out
+
+
+def header_sizes_from_packets(path: Path, fps: float,
+                              read: Callable[[bytes], Size | None]) -> list[tuple[int, Size]]:
+    """(frame, size) of the packets whose sequence header ``read`` can read (OpenCV's raw mode,
+    no decoding); the frame index is the packet's time x ``fps`` (its rank without a time)."""
+    return _packet_sizes(path, fps, lambda data: read(data[:HEAD_BYTES]))
+
+
 def image_sizes_from_packets(path: Path, fps: float) -> list[tuple[int, Size]]:
     """(frame, size) of the JPEG/PNG packets the demuxer delivers (OpenCV's raw mode, no decoding);
     the frame index is the packet's time x ``fps`` (or its rank when the packets have no time)."""
+    return _packet_sizes(path, fps, image_size)
+
+
+def _packet_sizes(path: Path, fps: float, read: Callable[[bytes], Size | None]) -> list[tuple[int, Size]]:
+    """(frame, size) of every demuxed packet whose header ``read`` can read."""
     cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_FORMAT, -1])
     out = []
     try:
@@ -194,7 +232,7 @@ def image_sizes_from_packets(path: Path, fps: float) -> list[tuple[int, Size]]:
             time_ms = cap.get(cv2.CAP_PROP_POS_MSEC)
             index = round(time_ms / 1000.0 * fps) if time_ms == time_ms else n
             data = np.asarray(packet, dtype=np.uint8).tobytes() if ok and packet is not None else b""
-            size = image_size(data) if data else None
+            size = read(data) if data else None
             if size is not None:
                 out.append((index, size))
             n += 1
@@ -244,6 +282,13 @@ def _check(path: str, stamp: tuple[int, int], fourcc: bytes, fps: float) -> Size
         sizes = image_sizes_from_avi(p, index) if index is not None else image_sizes_from_packets(p, fps)
         if sizes:
             return SizeCheck("image-headers", _changes(sizes, fps))
+    if tag in MPEG4_FOURCCS | H264_FOURCCS:
+        read = _bitstream.mpeg4_vol_size if tag in MPEG4_FOURCCS else _bitstream.h264_sps_size
+        index = _aviindex.read_index(p) if _aviindex.is_avi(p) else None
+        sizes = (header_sizes_from_avi(p, index, read) if index is not None
+                 else header_sizes_from_packets(p, fps, read))
+        if sizes and sizes[0][0] == 0:  # the first frame's header read: every change is seen
+            return SizeCheck("sequence-headers", _changes(sizes, fps))
     probed = ffprobe_keyframe_sizes(p, fps)
     if probed is None:
         log.info("%s: frame sizes not checked (ffprobe not found)", path)

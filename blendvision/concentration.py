@@ -21,8 +21,8 @@ import numpy.typing as npt
 import pandas as pd
 
 from blendvision.grainmask import GrainScale
-from blendvision.markers import (DEFAULT_THRESHOLD, BedSplit, ColorClasses, MarkerRule, check_threshold,
-                                 color_counts, marker_mask)
+from blendvision.markers import (DEFAULT_THRESHOLD, BedSplit, ColorClasses, MarkerRule, WindowBedTracker,
+                                 check_threshold, color_counts, marker_mask)
 from blendvision.window import AnalysisWindow
 
 if TYPE_CHECKING:
@@ -80,7 +80,10 @@ def concentration_series(
         Per frame, window pixels above the free surface found in that frame
         (:meth:`blendvision.markers.BedSplit.bed`) are neither marker nor counted, so
         ``window_px`` is then the bed part of the window in that frame. Frames may then
-        also be crops of ``bed_split.read_bbox`` (from the top of the drum interior).
+        also be crops of ``bed_split.read_bbox`` (from the top of the drum interior); the mask of
+        such crops is evaluated in full where the surface can reach the window
+        (:class:`blendvision.markers.WindowBedTracker`; ``attrs["bed_mask_evaluated"]`` counts
+        those frames).
     grain : GrainScale, optional
         The grain-scale bed mask (:mod:`blendvision.grainmask`): dark pixels that are gaps
         between grains, or open drum in the notches of the surface, are neither marker nor
@@ -107,14 +110,19 @@ def concentration_series(
     time_s: list[float] = []
     markers: list[float] = []
     read_shape = None
+    tracker = None
     if bed_split is not None and bed_split.read_bbox is not None:
         rx0, ry0, rx1, ry1 = bed_split.read_bbox
         read_shape = (ry1 - ry0, rx1 - rx0)
+        tracker = WindowBedTracker(bed_split, window.bbox, sub_mask)
     for frame in frames:
         gray = frame.gray
         bed = None
         if read_shape is not None and gray.shape == read_shape:
-            bed = bed_split.window_bed(gray, window.bbox)  # type: ignore[union-attr]
+            if grain is None:  # the surface only where it can reach the window
+                bed = tracker.window_bed(gray)  # type: ignore[union-attr]
+            else:
+                bed = bed_split.window_bed(gray, window.bbox)  # type: ignore[union-attr]
             gray = gray[y0 - ry0:y1 - ry0, x0 - rx0:x1 - rx0]
         elif bed_split is not None and gray.shape in (full_shape, crop_shape):
             bed = bed_split.bed(gray)
@@ -144,7 +152,7 @@ def concentration_series(
     counted_px = np.asarray(counted, dtype=kind)
     with np.errstate(divide="ignore", invalid="ignore"):
         concentration = np.where(counted_px > 0, marker_px / np.maximum(counted_px, 1), np.nan)
-    return pd.DataFrame(
+    table = pd.DataFrame(
         {
             "frame": np.asarray(index, dtype=np.int64),
             "time_s": np.asarray(time_s, dtype=float),
@@ -154,6 +162,9 @@ def concentration_series(
         },
         columns=list(CONCENTRATION_COLUMNS),
     )
+    if tracker is not None:  # how often the bed mask was evaluated in full (the rest: all bed)
+        table.attrs["bed_mask_evaluated"] = tracker.evaluated
+    return table
 
 
 def _grain_split(read: np.ndarray, crop: np.ndarray, grain: GrainScale, rule: MarkerRule | None, threshold: int,

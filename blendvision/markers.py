@@ -704,6 +704,89 @@ class BedSplit:
                 "read_bbox": None if self.read_bbox is None else list(self.read_bbox)}
 
 
+#: Frames between two full evaluations of the bed mask while the surface stays clear of the
+#: window (:class:`WindowBedTracker`): a third of a second at 25-30 fps.
+BED_REFRESH_FRAMES = 8
+#: Least clearance, pixels, between the frame's bed boundary and the window's top rows for the
+#: window to be taken as all bed without a new evaluation. The movement test (half the
+#: clearance) is the guard; below 4 px it would pass only for a surface still to the pixel,
+#: where a rolling surface's boundary rows jitter by a pixel or two from frame to frame.
+BED_CLEARANCE_PX = 4
+
+
+class WindowBedTracker:
+    """:meth:`BedSplit.window_bed` for a stream of read crops, evaluated in full only where it can
+    matter.
+
+    The bed mask leaves out window pixels above each frame's bed boundary. When a frame's
+    boundary lies at least :data:`BED_CLEARANCE_PX` above the window in every window column, the
+    window is all bed; the next frames are taken as all bed too while the surface has not moved
+    toward the window: per window column the first raw bed-side row (no smoothing, no fit) is
+    compared with the evaluated frame's, and 90 % of the columns must have moved down by less
+    than half the clearance. Every :data:`BED_REFRESH_FRAMES` frames, and in every frame where
+    the surface comes near the window, the mask is evaluated in full, so near the surface it is
+    the frame's own to the pixel. :attr:`evaluated` counts the full evaluations.
+    """
+
+    def __init__(self, split: BedSplit, window_bbox: tuple[int, int, int, int],
+                 window_mask: npt.NDArray[np.bool_]) -> None:
+        if split.read_bbox is None:
+            raise ValueError("WindowBedTracker needs the read_bbox the frames were cropped to")
+        self.split = split
+        self.bbox = window_bbox
+        rx0, ry0, _, _ = split.read_bbox
+        x0, y0, x1, _ = window_bbox
+        self._cols = slice(x0 - rx0, x1 - rx0)
+        has = window_mask.any(axis=0)
+        self._window_top = np.where(has, np.argmax(window_mask, axis=0) + (y0 - ry0), np.iinfo(np.int64).max)
+        self._has = has
+        self._rows = y0 - ry0  # rows above the window's box: where the surface is looked for
+        self._cut = math.floor(split.level) if math.isfinite(split.level) else None
+        self._reference: npt.NDArray[np.int64] | None = None
+        self._clearance = 0
+        self._since = 0
+        self.evaluated = 0
+        self.frames = 0
+
+    def window_bed(self, gray: npt.NDArray[np.uint8]) -> BoolArray | None:
+        """The window box's bed mask of one read crop; None when the window is all bed."""
+        self.frames += 1
+        if (self._reference is not None and self._since < BED_REFRESH_FRAMES - 1
+                and self._unmoved(gray)):
+            self._since += 1
+            return None
+        self.evaluated += 1
+        self._since = 0
+        first = self.split.first_bed_rows(gray, self._cols)
+        x0, y0, x1, y1 = self.bbox
+        ry0 = self.split.read_bbox[1]  # type: ignore[index]
+        if first is None:
+            self._reference = None  # no surface line in this frame: evaluate the next one too
+            return None
+        gap = (self._window_top - first)[self._has]
+        self._clearance = int(gap.min()) if gap.size else 0
+        clear = self._clearance >= BED_CLEARANCE_PX and self._cut is not None
+        self._reference = self._raw_first_rows(gray) if clear else None
+        if clear:
+            return None
+        rows = np.arange(y0 - ry0, y1 - ry0)[:, None]
+        return rows >= first[None, :]
+
+    def _raw_first_rows(self, gray: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
+        assert self._cut is not None  # (a frame is taken as clear only with a finite level)
+        above = gray[:self._rows, self._cols]
+        side = above > self._cut if self.split.bed_is_bright else above <= self._cut
+        return np.where(side.any(axis=0), np.argmax(side, axis=0), self._rows)
+
+    def _unmoved(self, gray: npt.NDArray[np.uint8]) -> bool:
+        assert self._reference is not None
+        moved = (self._raw_first_rows(gray) - self._reference)[self._has]
+        if moved.size == 0:
+            return True
+        k = int(0.9 * (moved.size - 1))
+        return 2 * int(np.partition(moved, k)[k]) < self._clearance
+
+
 Color = tuple[int, int, int]
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import pandas as pd
 
 from blendvision import markers as mk
 
@@ -190,3 +191,47 @@ def test_opencv_gaussian_stays_within_the_range_of_the_pixels_it_reads():
         rows = slice(0, split_row - reach)
         assert cv2.GaussianBlur(low, (0, 0), 2.0)[rows].max(initial=0) <= m
         assert cv2.GaussianBlur(high, (0, 0), 2.0)[rows].min(initial=255) >= m
+
+
+# ------------------------------------------------------------------ the tracked window mask
+
+def _surface_frames(rows, *, h=120, w=160, rng):
+    """Read crops of a bright bed below a sloped, grainy surface at mean row ``rows[k]`` in frame
+    k (dark empty drum above it, dark markers in the bed)."""
+    frames = []
+    yy, xx = np.mgrid[0:h, 0:w]
+    for row in rows:
+        line = row + 0.2 * (xx - w / 2) + rng.normal(0, 1.0, w)[None, :]
+        g = np.where(yy >= line, 190, 25).astype(np.int16) + rng.integers(-12, 13, (h, w))
+        markers = (rng.random((h // 4, w // 4)) < 0.06).repeat(4, 0).repeat(4, 1)
+        g[(yy >= line) & markers] = 30
+        frames.append(np.clip(g, 0, 255).astype(np.uint8))
+    return frames
+
+
+@pytest.mark.parametrize("window_top", [40, 70, 95])  # far below, near, and crossing the surface
+def test_the_tracked_window_mask_is_the_per_frame_mask_to_the_pixel(window_top, monkeypatch):
+    """Evaluated in full only every few frames while the surface stays clear of the window, the
+    series is the one of a full evaluation in every frame: on a rolling surface, one that sinks
+    towards the window between two refreshes, and one that jumps past it."""
+    from blendvision.concentration import concentration_series
+    from blendvision.video import Frame
+    from blendvision.window import AnalysisWindow
+
+    rng = np.random.default_rng(71)
+    rows = np.r_[np.full(20, 20.0) + rng.normal(0, 0.7, 20),  # rolling: jitter only
+                 np.linspace(20, 60, 13),                      # sinking, 3 px per frame
+                 np.full(10, 85.0), np.full(10, 20.0)]         # a jump past the window and back
+    crops = _surface_frames(rows, rng=rng)
+    split = mk.BedSplit(100.0, True, (0, 0, 160, 120))
+    window = AnalysisWindow(((20, window_top), (140, window_top), (140, window_top + 20), (20, window_top + 20)),
+                            (160, 120))
+    frames = [Frame(k, k / 30.0, g, (0, 0)) for k, g in enumerate(crops)]
+    tracked = concentration_series(iter(frames), window, bed_split=split)
+    monkeypatch.setattr(mk, "BED_REFRESH_FRAMES", 1)
+    every = concentration_series(iter(frames), window, bed_split=split)
+    pd.testing.assert_frame_equal(tracked, every)
+    assert every.attrs["bed_mask_evaluated"] == len(frames)
+    if window_top == 40:  # clear of the rolling surface: most frames are not evaluated
+        assert tracked.attrs["bed_mask_evaluated"] < 0.6 * len(frames)
+    assert (every["window_px"] < window.area_px).any() or window_top == 40

@@ -251,6 +251,14 @@ class Analysis(SavedResult):
         return [self.source] + ([self.window_source] if self.window_source else [])
 
 
+def _with_bed_evaluations(record: dict[str, Any], evaluated: int | None) -> dict[str, Any]:
+    """The markers record, its bed mask's entry with the frames whose mask was evaluated in full
+    (``frames_evaluated``; the others were clear of the surface, all bed)."""
+    if evaluated is None or not isinstance(record.get("bed_mask"), dict):
+        return record
+    return {**record, "bed_mask": {**record["bed_mask"], "frames_evaluated": int(evaluated)}}
+
+
 def _decoder_method(decoder_log: Any, tap: Any) -> str:
     """How the decoder's errors were read (summary.json ``decoder_errors.method``)."""
     if decoder_log is not None:
@@ -533,7 +541,7 @@ def analyze_video(source: str | os.PathLike[str], window: WindowSpec, *,
         "last_frame": int(table["frame"].iloc[-1]),
         "step": o.step,
         "threshold": threshold,
-        "markers": setup.record,
+        "markers": _with_bed_evaluations(setup.record, table.attrs.get("bed_mask_evaluated")),
         "window": {**win.to_json(), "area_px": win.area_px, "bbox": list(win.bbox)},
         "half_window": {
             "samples": h,

@@ -65,6 +65,17 @@ ROTATIONS = (0, 90, 180, 270)
 MAX_DRUM_RADIUS_M = 100.0
 #: Version of the calibration JSON layout written by :func:`save_calibration`.
 FILE_VERSION = 1
+#: A fit whose rms residual exceeds this fraction of the drum radius (in pixels) is warned about:
+#: the rim itself is found to within 2 % of its radius (docs/real-footage.md), so reference points
+#: that disagree with every single drum by more than that are less exact than the frame they were
+#: read from (a point misread, or non-square pixels fitted with a similarity).
+RESIDUAL_WARN_RADII = 0.02
+#: A fit whose rms residual exceeds this fraction of the drum radius is refused: a tenth of the
+#: radius is the depth of the analysis band below the surface (``--auto-window``'s thickness,
+#: :data:`blendvision.defaults.AUTO_WINDOW_THICKNESS_RADII`), so such a map puts a pixel in another
+#: part of the bed than the one it shows; the points describe no one drum (a mistyped or swapped
+#: point, a bed corner on the wrong side of the bottom).
+RESIDUAL_REFUSE_RADII = 0.1
 
 # Points closer than this (relative to the spread of all points) count as coincident.
 _COINCIDENT_REL = 1e-9
@@ -162,6 +173,22 @@ class Calibration:
         x, y = self.to_pixel(0.0, 0.0)
         return float(x), float(y)
 
+    @property
+    def radius_px(self) -> float:
+        """The drum radius in pixels at the mean scale, ``drum_radius_m * px_per_m``."""
+        return self.drum_radius_m * self.px_per_m
+
+    @property
+    def residual_radii(self) -> float:
+        """The fit's rms residual as a fraction of the drum radius (both in pixels)."""
+        return self.rms_residual_px / self.radius_px
+
+    def axis_in_frame(self, frame_size: Sequence[int]) -> bool:
+        """True when the drum axis maps inside a ``frame_size`` (width, height) frame (pixel edges included)."""
+        width, height = _frame_size(frame_size)
+        cx, cy = self.centre_px
+        return -0.5 <= cx <= width - 0.5 and -0.5 <= cy <= height - 0.5
+
     def to_drum(self, x_px: ArrayLike, y_px: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Pixel (column, row) -> drum (x_m, y_m); arrays broadcast, inputs untouched."""
         a, t = self.linear, self.offset_m
@@ -205,8 +232,18 @@ class Calibration:
         xm, ym = self.to_drum(np.arange(width)[None, :], np.arange(height)[:, None])
         return xm * xm + ym * ym <= self.drum_radius_m**2
 
-    def check_frame(self, frame_size: Sequence[int]) -> None:
-        """Raise ValueError if no pixel of a ``frame_size`` frame lies inside the drum."""
+    def points_off_frame(self, frame_size: Sequence[int]) -> list[list[float]]:
+        """The reference pixels (x, y) that lie outside a ``frame_size`` (width, height) frame."""
+        width, height = _frame_size(frame_size)
+        pts = np.asarray(self.points_px, dtype=float).reshape(-1, 2)
+        off = (pts[:, 0] < -0.5) | (pts[:, 0] > width - 0.5) | (pts[:, 1] < -0.5) | (pts[:, 1] > height - 0.5)
+        return pts[off].tolist()
+
+    def check_frame(self, frame_size: Sequence[int], *, warn_points: bool = True) -> None:
+        """Raise ValueError if no pixel of a ``frame_size`` frame lies inside the drum.
+
+        With ``warn_points``, reference pixels outside the frame are logged as a warning.
+        """
         width, height = _frame_size(frame_size)
         inside = int(np.count_nonzero(self.drum_mask((width, height))))
         if inside == 0:
@@ -217,12 +254,11 @@ class Calibration:
                 "frame: check the reference points and --drum-radius-m"
             )
         logger.info("drum covers %d of %d frame pixels", inside, width * height)
-        # allowed (the dissertation's drum centre and bottom lay outside its camera's view), but said
-        pts = np.asarray(self.points_px, dtype=float).reshape(-1, 2)
-        off = (pts[:, 0] < -0.5) | (pts[:, 0] > width - 0.5) | (pts[:, 1] < -0.5) | (pts[:, 1] > height - 0.5)
-        if off.any():
+        # allowed (the dissertation's drum centre lay outside its camera's view), but said
+        off = self.points_off_frame((width, height))
+        if warn_points and off:
             logger.warning("reference pixel(s) %s lie outside the %dx%d frame: check them if that "
-                           "was not intended", pts[off].round(1).tolist(), width, height)
+                           "was not intended", np.round(off, 1).tolist(), width, height)
 
     # -- files ----------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:

@@ -70,6 +70,13 @@ COMPARE_TOLERANCES = {
     "decay_rate": 0.25,
 }
 
+#: Two statements of one drum's speed agree when they differ by at most this fraction. A speed
+#: given to one decimal, as chapter 3's 4.6 rpm, is uncertain by up to 0.05 / 4.6 = 1.1 %; 2 %
+#: leaves that rounding twice over. ``compare`` warns of a larger mismatch between the measured
+#: and the simulated run; ``simulate --tracers`` refuses an ``--rpm`` that differs more from the
+#: speed ``seed`` recorded for the video.
+RPM_TOLERANCE = 0.02
+
 #: Version of the summary.json schema shared by every command (docs/formats.md).
 SUMMARY_SCHEMA_VERSION = "1.0"
 

@@ -289,7 +289,7 @@ class CompareOptions:
     peak_width_tolerance: float = DEFAULT_TOLERANCES["peak_width"]
     mixed_level_tolerance: float = DEFAULT_TOLERANCES["mixed_level"]
     decay_rate_tolerance: float = DEFAULT_TOLERANCES["decay_rate"]
-    rpm_tolerance: float = 0.02
+    rpm_tolerance: float = defaults.RPM_TOLERANCE
     geometry_tolerance: float = 0.02
     min_window_overlap: float = 0.5
     min_intervals: int = 4

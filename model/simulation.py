@@ -92,7 +92,9 @@ class SimulateOptions:
         Placement: the vertical strip of eq. 2-84 (a unit impulse), the corner rectangle of
         5 % of the bed, or a table with x_m, y_m, weight (``blendvision seed``). None: the
         strip for the recycle, the corner (the experiment's markers, chapter 3) for the
-        direct transport (:attr:`placement`).
+        direct transport (:attr:`placement`). A table with a seed.json beside it that
+        states the video's drum speed (``rpm``) is simulated at that speed
+        (:func:`seeded_rpm`).
     n_tracers, seed, paths : tracers for strip/corner, seed of the corner placement, paths drawn.
     dt_s : advection time step, s.
     layer_rule : parabolic model: how delta0 combines Sokolovskii's failure depth (eq. 2-2)
@@ -412,6 +414,46 @@ def _seed_record(path: str) -> dict[str, Any]:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"{record}: not valid JSON ({exc})") from None
     return data if isinstance(data, dict) else {}
+
+
+def seed_rpm(path: str) -> float | None:
+    """The drum speed (rev/min) of the video a tracer table was seeded from, or None.
+
+    ``rpm`` of the seed.json beside ``path`` (``blendvision seed --rpm``); None when there
+    is no seed.json, or it does not state the speed (null, or written before seed recorded
+    it). Anything else in ``rpm`` raises ValueError naming the file.
+    """
+    value = _seed_record(path).get("rpm")
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{Path(path).with_name('seed.json')}: rpm must be a drum speed > 0 rev/min or null, "
+                         f"got {value!r}")
+    return float(value)
+
+
+def seeded_rpm(rpm: float | None, placement: str, *, name: str = "--rpm") -> float | None:
+    """The drum speed of a run from the tracers ``placement``: ``rpm``, or the seed's when not given.
+
+    Tracers seeded from a video move at that video's drum speed, so a table whose seed.json
+    states one (:func:`seed_rpm`) is simulated at it: ``rpm`` None takes it, and an ``rpm``
+    that differs from it by more than :data:`blendvision.defaults.RPM_TOLERANCE` raises
+    ValueError (``name`` is the option in the message). Strip, corner and tables without a
+    stated speed give ``rpm`` unchanged.
+    """
+    if placement in ("strip", "corner"):
+        return rpm
+    seeded = seed_rpm(placement)
+    if seeded is None:
+        return rpm
+    if rpm is None:
+        return seeded
+    if abs(rpm - seeded) > defaults.RPM_TOLERANCE * seeded:
+        raise ValueError(f"{name} {rpm:g} conflicts with the drum speed of the video the tracers were seeded from, "
+                         f"{seeded:g} rpm in {Path(placement).with_name('seed.json')} (more than "
+                         f"{100 * defaults.RPM_TOLERANCE:g} % apart): simulate at {seeded:g} rpm (without --rpm, "
+                         "simulate takes it from seed.json) or seed again with the right --rpm")
+    return rpm
 
 
 def _seeded_on_bed(path: str, flow: Any) -> pd.DataFrame:
@@ -756,6 +798,7 @@ def _simulate(drum: Drum, operation: Operation, material: Material, *, options: 
     o = options
     if o.placement not in ("strip", "corner") and not Path(o.placement).is_file():
         raise FileNotFoundError(f"--tracers {o.placement!r}: not 'strip', 'corner' or an existing CSV file")
+    seeded_rpm(operation.rpm, o.placement, name="the operation's rpm")  # seeded tracers: at the video's speed
     applicability.check_operation(drum, operation, material)  # before the step checks: a drum that centrifuges
     if o.dt_s > operation.period_s / MIN_STEPS_PER_REVOLUTION:
         coarsest = operation.period_s / MIN_STEPS_PER_REVOLUTION
@@ -859,7 +902,9 @@ def simulate_preset(preset: str | None, *, options: SimulateOptions = SimulateOp
 
     With ``preset`` None the drum, speed and material are all given (:data:`REQUIRED_FLAGS`;
     the error names the missing ones), or, when none of radius, grain diameter and bulk
-    density is given, the run is :data:`DEFAULT_PRESET`'s with the overrides.
+    density is given, the run is :data:`DEFAULT_PRESET`'s with the overrides. Tracers
+    seeded from a video (``options.tracers``, a seed.json with ``rpm`` beside it) set the
+    speed when ``rpm`` is None and refuse an ``rpm`` that conflicts (:func:`seeded_rpm`).
 
     Examples
     --------
@@ -867,6 +912,7 @@ def simulate_preset(preset: str | None, *, options: SimulateOptions = SimulateOp
     >>> sim = simulate_preset("oil-0.15", rpm=6.0, options=SimulateOptions(n_tracers=200))  # doctest: +SKIP
     >>> sim.save("oil_sim")  # doctest: +SKIP
     """
+    rpm = seeded_rpm(rpm, options.placement)
     preset = default_preset(preset, radius_m=radius_m, grain_diameter_m=grain_diameter_m,
                             bulk_density_kg_m3=bulk_density_kg_m3)
     drum, operation, material = preset_setup(preset, rpm=rpm, direction=direction, fill_fraction=fill_fraction,
@@ -954,7 +1000,8 @@ def _details(o: SimulateOptions, label: str, drum: Drum, operation: Operation, m
         "factor_of_safety_at_failure": None if stability is None else stability.factor_of_safety,
         "delta0_m": flow.delta0_m,
         "tracers": {"placement": o.placement, "n": len(start), "seed": o.seed,
-                    "uncrossed_weight_fraction": uncrossed},
+                    "uncrossed_weight_fraction": uncrossed,
+                    "seed_rpm": None if o.placement in ("strip", "corner") else seed_rpm(o.placement)},
         "advection": {"dt_s": o.dt_s, "steps": cycle.n_steps, "time_s": cycle.time_s,
                       "wall_returns": cycle.wall_returns},
         "mean_residence_time_s": tbar,

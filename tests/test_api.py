@@ -86,8 +86,9 @@ def runs(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
     bv.measure_flow(str(VIDEO), options=bv.FlowOptions(start_frame=0, stop_frame=20)).save(root / "flow_api")
     out["flow"] = (root / "flow_cli", root / "flow_api")
 
-    _cli(["seed", str(VIDEO), "--calibration", str(CALIBRATION), "--frame", "0", "--out", str(root / "seed_cli")])
-    bv.seed_from_video(str(VIDEO), str(CALIBRATION), options=bv.SeedOptions(frame=0)).save(root / "seed_api")
+    _cli(["seed", str(VIDEO), "--calibration", str(CALIBRATION), "--frame", "0", "--rpm", "9.2",
+          "--out", str(root / "seed_cli")])
+    bv.seed_from_video(str(VIDEO), str(CALIBRATION), options=bv.SeedOptions(frame=0, rpm=9.2)).save(root / "seed_api")
     out["seed"] = (root / "seed_cli", root / "seed_api")
 
     _cli(["simulate", "--preset", "oil-0.15", "--n-tracers", "300", "--duration", "20", "--rpm", "4.6",
@@ -96,9 +97,11 @@ def runs(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
         root / "simulate_api")
     out["simulate"] = (root / "simulate_cli", root / "simulate_api")
 
-    _cli(["calibrate", str(VIDEO), "--corner", "52", "--bottom", "143.5,181.9", "-o", str(root / "calibrate_cli")])
-    bv.calibrate_frame(str(VIDEO), options=bv.CalibrateOptions(corner_px=(52.0,), bottom_px=(143.5, 181.9))).save(
-        root / "calibrate_api")
+    # the bed's corner at the wall: the upper end of the sample's 33 deg surface (scene.json surface_px)
+    _cli(["calibrate", str(VIDEO), "--corner", "225.84", "--bottom", "143.5,181.9", "--surface-angle-deg", "33",
+          "-o", str(root / "calibrate_cli")])
+    bv.calibrate_frame(str(VIDEO), options=bv.CalibrateOptions(corner_px=(225.84,), bottom_px=(143.5, 181.9),
+                                                               surface_angle_deg=33.0)).save(root / "calibrate_api")
     out["calibrate"] = (root / "calibrate_cli", root / "calibrate_api")
 
     _cli(["compare", "--measured", str(root / "analyze_cli"), "--simulated", str(root / "simulate_cli"),

@@ -143,11 +143,13 @@ def test_seed_then_simulate_end_to_end(tmp_path, calibration, video):
     source, cal = (bundled[0], SAMPLE / "calibration.json") if bundled else (video, calibration)
     # the scene's true surface angle: on frame 45 of the sample the black markers lie on the free
     # surface and read as empty drum, which tilts the fitted surface by about 4 degrees
-    angle_deg = (math.degrees(json.loads((SAMPLE / "scene.json").read_text())["parameters"]["surface_angle_rad"])
-                 if bundled else ANGLE_DEG)
+    scene = json.loads((SAMPLE / "scene.json").read_text())["parameters"]
+    angle_deg = math.degrees(scene["surface_angle_rad"]) if bundled else ANGLE_DEG
+    rpm = scene["rpm"] if bundled else SCENE.rpm  # the video's drum speed: 9.2 rpm, not oil-0.00's 4.6
     seed_dir, sim_dir = tmp_path / "seed", tmp_path / "sim"
     assert main(["seed", str(source), "--calibration", str(cal), "--frame", "45", "--n-tracers", "30",
-                 "--surface-angle-deg", str(angle_deg), "--preset", "oil-0.00", "-o", str(seed_dir)]) == 0
+                 "--surface-angle-deg", str(angle_deg), "--rpm", str(rpm), "--preset", "oil-0.00",
+                 "-o", str(seed_dir)]) == 0
     assert main(["simulate", "--preset", "oil-0.00", "--tracers", str(seed_dir / "tracers.csv"),
                  "--duration", "8", "--half-window", "10", "--paths", "2", "--out", str(sim_dir)]) == 0
     used = pd.read_csv(sim_dir / "tracers.csv")
@@ -156,6 +158,7 @@ def test_seed_then_simulate_end_to_end(tmp_path, calibration, video):
     summary = json.loads((seed_dir / "seed.json").read_text())
     sim = json.loads((sim_dir / "summary.json").read_text())
     assert summary["marker_px_in_bed"] > 0 and summary["bed"]["surface_angle_deg"] == angle_deg
+    assert sim["rpm"] == summary["rpm"] == rpm and sim["tracers"]["seed_rpm"] == rpm  # simulated at the video's speed
     assert_allclose(summary["tracer_surface_angle_deg"], sim["failure_angle_deg"], rtol=1e-9)
     region = BedRegion.from_fill(R, SCENE.fill_fraction, epsilon_rad=math.radians(sim["failure_angle_deg"]))
     assert region.contains(used.x_m, used.y_m).all()
@@ -292,3 +295,119 @@ def test_the_calibration_figure_draws_the_bed_at_the_surface_angle_it_names():
     x, y = cal.to_pixel(outline[:, 0], outline[:, 1])
     np.testing.assert_allclose(line.get_xdata(), x)
     np.testing.assert_allclose(line.get_ydata(), y)
+
+
+# ------------------------------------------------- issue 29: a fit that maps no drum, the drum speed of a seed
+
+def _exit_1(argv, capsys, match: str, out: Path) -> None:
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and all(m in err[0] for m in match.split(" | ")), err
+    assert not out.exists()
+
+
+def test_calibrate_refuses_a_drum_axis_outside_the_frame(video, tmp_path, capsys):
+    # the bed corner given left of the drum bottom turns the drum upside down: its axis below the frame
+    (corner_x, _), _ = SCENE.surface_px
+    cx, cy = SCENE.centre_px
+    argv = ["calibrate", str(video), "--corner", f"{corner_x}", "--bottom", f"{cx},{cy + SCENE.radius_px}"]
+    out = tmp_path / "x"
+    _exit_1([*argv, "-o", str(out)], capsys, "outside the 200x150 frame | --axis-outside-frame", out)
+    # a camera that sees only part of the drum says so
+    assert main([*argv, "--axis-outside-frame", "-o", str(out)]) == 0
+    assert load_calibration(out / "calibration.json").centre_px[1] > SCENE.frame_size[1]
+    # the corner the fit puts on the wall is below the frame too: said, on stderr and in the file
+    warnings = json.loads((out / "calibration.json").read_text())["warnings"]
+    assert len(warnings) == 1 and "lie outside the 200x150 frame" in warnings[0]
+    assert capsys.readouterr().err.strip().splitlines() == [f"warning: {warnings[0]}"]
+
+
+def test_calibrate_refuses_points_that_fit_no_one_drum(video, tmp_path, capsys):
+    # the rim point above the axis given the drum coordinates of the one below it: rms residual 58 % of r
+    cx, cy = SCENE.centre_px
+    r = SCENE.radius_px
+    out = tmp_path / "x"
+    _exit_1(["calibrate", str(video), "--point", f"{cx},{cy}:0,0", "--point", f"{cx + r},{cy}:{R},0",
+             "--point", f"{cx},{cy - r}:0,{-R}", "-o", str(out)], capsys, "fit no one drum | 57.7 %", out)
+
+
+def test_calibrate_warns_of_a_loose_fit_and_writes_the_warning(video, calibration, tmp_path, capsys):
+    # one of four rim points 0.15 r off: rms residual 4.4 % of the radius, between the 2 % warned and 10 % refused
+    cx, cy = SCENE.centre_px
+    r = SCENE.radius_px
+    out = tmp_path / "loose"
+    assert main(["calibrate", str(video), "--point", f"{cx},{cy}:0,0", "--point", f"{cx + r},{cy}:{R},0",
+                 "--point", f"{cx},{cy - r}:0,{R}", "--point", f"{cx - r},{cy + 0.15 * r}:{-R},0",
+                 "-o", str(out)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("warning: rms residual") and "4.45 % of the drum radius" in err[0]
+    written = json.loads((out / "calibration.json").read_text())
+    assert written["warnings"] == [err[0].removeprefix("warning: ")]
+    assert load_calibration(out / "calibration.json").rms_residual_px == written["rms_residual_px"]
+    assert json.loads(calibration.read_text())["warnings"] == []  # an exact fit warns of nothing
+
+
+def _in_sample_folder(tmp_path, monkeypatch) -> None:
+    (tmp_path / "sample_frames").symlink_to(SAMPLE)
+    monkeypatch.chdir(tmp_path)
+
+
+def test_the_calibrate_help_example_runs_on_the_sample_and_gives_its_calibration(tmp_path, monkeypatch):
+    import shlex
+
+    from blendvision.commands import calibrate
+
+    _in_sample_folder(tmp_path, monkeypatch)
+    assert main(shlex.split(calibrate.EXAMPLE)[1:]) == 0
+    made = json.loads(Path("results/calibration/calibration.json").read_text())
+    shipped = load_calibration(SAMPLE / "calibration.json")
+    assert made["warnings"] == []
+    assert_allclose(made["centre_px"], shipped.centre_px, atol=0.1)
+    assert_allclose(made["px_per_m"], shipped.px_per_m, rtol=1e-3)
+    # the example it replaces (a corner left of the bottom, a 79 px residual) is refused
+    assert main(["calibrate", "sample_frames/drum.avi", "--corner", "52,140", "--bottom", "144,182",
+                 "--fill-fraction", "0.333", "-o", "results/old"]) == 1
+    assert not Path("results/old").exists()
+
+
+def test_the_seed_help_example_runs_on_the_sample_and_records_the_drum_speed(tmp_path, monkeypatch, capsys):
+    import shlex
+
+    from blendvision.commands import seed
+    from model.params import resolve_setup
+    from model.stability import slope_stability
+
+    _in_sample_folder(tmp_path, monkeypatch)
+    assert main(shlex.split(seed.EXAMPLE)[1:]) == 0
+    assert capsys.readouterr().err == ""
+    summary = json.loads(Path("results/seed/seed.json").read_text())
+    rpm = json.loads((SAMPLE / "scene.json").read_text())["parameters"]["rpm"]
+    assert summary["rpm"] == rpm == 9.2 and summary["video"] == "sample_frames/drum.avi"
+    assert summary["warnings"] == []
+    # --preset's failure angle is the one simulate will use: at the video's speed, not the preset's 4.6 rpm
+    at_video = slope_stability(*resolve_setup("oil-0.00", rpm=rpm)).epsilon_rad
+    at_preset = slope_stability(*resolve_setup("oil-0.00")).epsilon_rad
+    assert abs(math.degrees(at_video - at_preset)) > 0.1
+    assert_allclose(summary["tracer_surface_angle_deg"], math.degrees(at_video), rtol=1e-12)
+
+
+def test_seed_without_the_drum_speed_records_null_and_warns(video, calibration, tmp_path, capsys):
+    from blendvision.pipelines.seed import NO_RPM_WARNING
+
+    out = tmp_path / "seed"
+    assert main(["seed", str(video), "--calibration", str(calibration), "--frame", "45",
+                 "--surface-angle-deg", str(ANGLE_DEG), "--n-tracers", "10", "-o", str(out)]) == 0
+    assert capsys.readouterr().err.strip().splitlines() == [f"warning: {NO_RPM_WARNING}"]
+    summary = json.loads((out / "seed.json").read_text())
+    assert summary["rpm"] is None and summary["video"] == str(video)
+    assert summary["warnings"] == [NO_RPM_WARNING]
+
+
+def test_seed_refuses_a_drum_speed_that_is_not_one(video, calibration, tmp_path, capsys):
+    from blendvision.pipelines.seed import SeedOptions
+
+    out = tmp_path / "x"
+    _fails(["seed", str(video), "--calibration", str(calibration), "--frame", "0", "--rpm", "0", "-o", str(out)],
+           capsys, "argument --rpm", out)
+    with pytest.raises(ValueError, match="--rpm must be a drum speed > 0"):
+        SeedOptions(frame=0, rpm=math.nan)

@@ -162,3 +162,78 @@ def test_layer_rule_selects_the_mechanism_that_sets_delta0(tmp_path):
     assert summary["closure"] == "kinematic"
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["parameters"]["layer_rule"] == "kinematic"
+
+
+# ------------------------------------------------------------- tracers seeded from a video: its drum speed
+
+def _seeded(folder, record: dict | None):
+    """A tracer table deep in the bed (inside it at any failure angle) with ``record`` as its seed.json."""
+    folder.mkdir()
+    angle = np.linspace(-0.4, 0.4, 30)
+    table = pd.DataFrame({"tracer": np.arange(30), "x_m": 0.08 * np.sin(angle), "y_m": -0.08 * np.cos(angle),
+                          "weight": np.full(30, 1e-5)})
+    table.to_csv(folder / "tracers.csv", index=False)
+    if record is not None:
+        (folder / "seed.json").write_text(json.dumps(record))
+    return folder / "tracers.csv"
+
+
+def test_seeded_tracers_are_simulated_at_the_video_drum_speed(tmp_path):
+    table = _seeded(tmp_path / "seed", {"time_s": 3.0, "rpm": 9.2})
+    out = tmp_path / "sim"
+    assert main(["simulate", "--preset", "oil-0.15", *FAST, "--tracers", str(table), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["rpm"] == summary["parameters"]["rpm"] == 9.2 and summary["tracers"]["seed_rpm"] == 9.2
+    # an --rpm within the tolerance of the seed's is the user's
+    near = tmp_path / "near"
+    assert main(["simulate", "--preset", "oil-0.15", *FAST, "--tracers", str(table), "--rpm", "9.3",
+                 "--out", str(near)]) == 0
+    assert json.loads((near / "summary.json").read_text())["rpm"] == 9.3
+
+
+def test_an_rpm_that_conflicts_with_the_seed_exits_2_naming_both(tmp_path, capsys):
+    table = _seeded(tmp_path / "seed", {"time_s": 3.0, "rpm": 9.2})
+    out = tmp_path / "sim"
+    assert main(["simulate", "--preset", "oil-0.15", *FAST, "--tracers", str(table), "--rpm", "4.6",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--rpm 4.6 conflicts" in err[0] and f"9.2 rpm in {tmp_path / 'seed' / 'seed.json'}" in err[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("record", [None, {"time_s": 3.0}, {"time_s": 3.0, "rpm": None}])
+def test_a_seed_that_states_no_drum_speed_runs_at_the_preset_or_the_given_one(tmp_path, record):
+    # seed.json written before seed recorded the speed (or without --rpm): the behaviour before it
+    table = _seeded(tmp_path / "seed", record)
+    out, given = tmp_path / "sim", tmp_path / "given"
+    assert main(["simulate", "--preset", "oil-0.15", *FAST, "--tracers", str(table), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["rpm"] == 4.6 and summary["tracers"]["seed_rpm"] is None
+    assert main(["simulate", "--preset", "oil-0.15", *FAST, "--tracers", str(table), "--rpm", "7",
+                 "--out", str(given)]) == 0
+    assert json.loads((given / "summary.json").read_text())["rpm"] == 7.0
+
+
+@pytest.mark.parametrize("rpm", ["fast", -3, 0, True])
+def test_a_seed_json_with_a_bad_drum_speed_exits_2_naming_it(tmp_path, capsys, rpm):
+    table = _seeded(tmp_path / "seed", {"time_s": 3.0, "rpm": rpm})
+    out = tmp_path / "sim"
+    assert main(["simulate", "--preset", "oil-0.15", *FAST, "--tracers", str(table), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{tmp_path / 'seed' / 'seed.json'}: rpm must be a drum speed > 0" in err[0]
+    assert not out.exists()
+
+
+def test_the_library_takes_the_seed_drum_speed_and_refuses_an_operation_against_it(tmp_path):
+    from model.params import Operation, get_preset
+    from model.simulation import SimulateOptions, seeded_rpm, simulate, simulate_preset
+
+    table = str(_seeded(tmp_path / "seed", {"time_s": 3.0, "rpm": 9.2}))
+    assert seeded_rpm(None, table) == 9.2 and seeded_rpm(9.25, table) == 9.25
+    assert seeded_rpm(4.6, "corner") == 4.6 and seeded_rpm(None, "strip") is None
+    options = SimulateOptions(transport="recycle", tracers=table, duration_s=20.0, dt_s=0.02, paths=0,
+                              running_window=metrics.RunningWindow(seconds=5.0))
+    assert simulate_preset("oil-0.15", options=options).summary.details["rpm"] == 9.2
+    preset = get_preset("oil-0.15")
+    with pytest.raises(ValueError, match=r"the operation's rpm 4\.6 conflicts .* 9\.2 rpm"):
+        simulate(preset.drum, Operation.from_rpm(4.6), preset.material, options=options)

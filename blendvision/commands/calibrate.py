@@ -9,7 +9,9 @@ Two forms:
   ``--drum-radius-m`` and ``--fill-fraction``.
 
 Writes ``calibration.json``, ``calibration.png`` (the drum outline over the frame)
-and ``manifest.json`` into the output folder.
+and ``manifest.json`` into the output folder. A drum axis outside the frame (unless
+``--axis-outside-frame``) or an rms residual above a tenth of the drum radius is refused
+(exit 1); a residual above 2 % of it is a warning (stderr and calibration.json).
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ if TYPE_CHECKING:
     from blendvision.calibration import Calibration
 
 HELP = "calibrate pixel <-> drum coordinates from reference points on a frame (tables 4-1, 4-2)"
-EXAMPLE = "blendvision calibrate run.avi --corner 52,140 --bottom 144,182 --fill-fraction 0.333"
+EXAMPLE = ("blendvision calibrate sample_frames/drum.avi --corner 225.8,69.3 --bottom 143.5,181.9 "
+           "--surface-angle-deg 33 -o results/calibration")
 
 
 def add_bed_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,6 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="corner of the bed at the wall, right of the drum bottom when upright (the surface's "
                       "lower end if --surface-angle-deg < 0): column (row optional, checked only)")
     form.add_argument("--bottom", metavar="PX,PY", help="bottom of the drum: column, row")
+    form.add_argument("--axis-outside-frame", action="store_true",
+                      help="accept a drum axis outside the frame: a camera that sees only part of the drum "
+                      "(refused by default, where it is usually a misplaced point)")
     add_bed_arguments(parser)
     add_orientation_arguments(parser)
     parser.add_argument("-o", "--out", metavar="DIR",
@@ -113,6 +119,7 @@ def options_from_args(args: argparse.Namespace):
         bottom_px=(bottom[0], bottom[1]) if bottom is not None else None,
         drum_radius_m=args.drum_radius_m, fill_fraction=args.fill_fraction,
         surface_angle_deg=args.surface_angle_deg, fps=args.fps, flip=args.flip or "none", rotate_deg=args.rotate,
+        axis_outside_frame=args.axis_outside_frame,
     )
 
 
@@ -125,4 +132,6 @@ def run(args: argparse.Namespace) -> int:
     result = calibrate_frame(args.video, options=options)
     result.save(od, parameters=cli_parameters(args))
     print(f"{describe(result.calibration)}. Written to {out}/calibration.json", file=sys.stdout)
+    for warning in result.warnings:  # also in calibration.json["warnings"]
+        print(f"warning: {warning}", file=sys.stderr)
     return 0

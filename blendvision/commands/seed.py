@@ -4,7 +4,8 @@ Reads the frame (``--frame N``, or ``--auto-frame``: the first frame after the
 markers stop sliding), keeps the marker pixels inside the bed, bins them on a
 grid in drum coordinates and places ``--n-tracers`` tracers by marker density.
 Writes ``tracers.csv`` (the tracer table ``blendvision simulate --tracers``
-reads), ``cells.csv``, ``seed.json``, ``seeding.png``, ``manifest.json`` and,
+reads), ``cells.csv``, ``seed.json`` (with the video and its drum speed ``--rpm``,
+which ``simulate --tracers`` runs at), ``seeding.png``, ``manifest.json`` and,
 with ``--auto-frame``, ``marker_counts.csv``.
 """
 
@@ -22,8 +23,8 @@ from blendvision.defaults import SEED_GRID_CELLS as DEFAULT_GRID_CELLS
 from blendvision.defaults import SEED_N_TRACERS as DEFAULT_N_TRACERS
 
 HELP = "seed simulation tracers from the marker pixels of a frame (chapter 4, figure 4-5)"
-EXAMPLE = ("blendvision seed run.avi --calibration run_calibration/calibration.json --auto-frame "
-           "--preset oil-0.15")
+EXAMPLE = ("blendvision seed sample_frames/drum.avi --calibration sample_frames/calibration.json --frame 45 "
+           "--surface-angle-deg 33 --rpm 9.2 --preset oil-0.00 -o results/seed")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -65,6 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     pick.add_argument("--preset", choices=sorted(PRESETS),
                       help="turn onto the failure angle of this preset (model.stability), as "
                       "`blendvision simulate --preset` will use")
+    parser.add_argument("--rpm", type=validation.positive_float, default=None, metavar="RPM",
+                        help="drum speed of the video (rev/min), recorded in seed.json: `simulate --tracers` "
+                        "runs at it and refuses another --rpm; --preset's failure angle is taken at it")
     parser.add_argument("--fps", type=validation.positive_float, default=None,
                         help="frame rate; required for image folders, overrides the container's")
     parser.add_argument("-o", "--out", metavar="DIR",
@@ -106,7 +110,7 @@ def options_from_args(args: argparse.Namespace):
         settle_frames=args.settle_frames, settle_tolerance=args.settle_tolerance,
         threshold_gray=threshold_from_args(args), n_tracers=args.n_tracers, grid_cells=_grid(args.grid_cells),
         seed=args.seed, fill_fraction=args.fill_fraction, surface_angle_deg=_surface_angle_deg(args.surface_angle_deg),
-        target_surface_angle_deg=args.target_surface_angle_deg, preset=args.preset, fps=args.fps,
+        target_surface_angle_deg=args.target_surface_angle_deg, preset=args.preset, fps=args.fps, rpm=args.rpm,
         markers=marker_options_from_args(args),
     )
 
@@ -120,7 +124,10 @@ def run(args: argparse.Namespace) -> int:
     result = seed_from_video(args.video, args.calibration, options=options)
     result.save(od, parameters=cli_parameters(args))
     s = result.summary.details
-    print(f"Frame {s['frame']} (t = {s['time_s']:.3f} s): {s['marker_px_in_bed']} marker pixels in the bed "
+    speed = "" if s["rpm"] is None else f", drum at {s['rpm']:g} rpm"
+    print(f"Frame {s['frame']} (t = {s['time_s']:.3f} s{speed}): {s['marker_px_in_bed']} marker pixels in the bed "
           f"-> {s['n_tracers']} tracers in {s['cells_with_tracers']} cells. "
           f"Written to {out}/tracers.csv", file=sys.stdout)
+    for warning in result.summary.warnings:  # also in seed.json["warnings"]
+        print(f"warning: {warning}", file=sys.stderr)
     return 0

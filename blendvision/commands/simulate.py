@@ -39,7 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     over.add_argument("--cohesion-pa", type=validation.nonnegative_float, metavar="C", help="cohesion c (Pa), >= 0")
     over.add_argument("--phi-deg", type=validation.positive_float, metavar="DEG",
                       help="internal friction angle (deg), in (0, 90)")
-    over.add_argument("--rpm", type=validation.positive_float, metavar="RPM", help="drum speed (rev/min), > 0")
+    over.add_argument("--rpm", type=validation.positive_float, metavar="RPM",
+                      help="drum speed (rev/min), > 0 (default: with --tracers FILE the video's, rpm of the "
+                      "seed.json beside it, which a different --rpm may not contradict; else the preset's)")
     over.add_argument("--direction", choices=("ccw", "cw"), help="sense of rotation as the camera sees it")
     over.add_argument("--fill", type=validation.fraction, metavar="F", help="fill fraction, in (0, 1)")
     over.add_argument("--drum-radius-m", type=validation.positive_float, metavar="M", help="drum inner radius (m)")
@@ -102,7 +104,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     trc.add_argument("--tracers", default=None, metavar="strip|corner|FILE",
                      help="placement: the vertical strip of eq. 2-84 (a unit impulse; the recycle's default), the "
                      "corner rectangle of 5 %% of the bed (the direct transport's default: the experiment's "
-                     "markers, chapter 3), or a CSV with x_m, y_m, weight (e.g. `seed`'s tracers.csv)")
+                     "markers, chapter 3), or a CSV with x_m, y_m, weight (e.g. `seed`'s tracers.csv: run at the "
+                     "seeded video's drum speed, and in the direct transport on its clock, from the seed.json "
+                     "beside it)")
     trc.add_argument("--n-tracers", type=validation.whole_number, default=2000, metavar="N",
                      help="tracers for strip/corner (default 2000)")
     trc.add_argument("--seed", type=validation.seed, default=0, help="random seed of the corner placement (default 0)")
@@ -254,7 +258,10 @@ def report_text(summary: dict) -> str:
     cycle = summary.get("cycle_time_s")
     blend, absolute = fmt(summary["blend_time"]), fmt(summary["percent_variance_blend_time"])
     warned = len(summary.get("warnings", []))
-    return (f"{summary['model']} {summary['preset']}: {summary.get('regime', 'rolling')}, surface {summary['failure_angle_deg']:.1f} deg, "
+    seeded = (summary.get("tracers") or {}).get("seed_rpm") is not None
+    speed = f" at {summary['rpm']:g} rpm" + (" (the seeded video's)" if seeded else "")
+    return (f"{summary['model']} {summary['preset']}{speed}: {summary.get('regime', 'rolling')}, "
+            f"surface {summary['failure_angle_deg']:.1f} deg, "
             f"delta0 {1e3 * summary['delta0_m']:.2f} mm ({summary['closure']}), "
             + ("" if cycle is None else f"cycle time {cycle:.2f} s, ")
             + f"mean circulation (bed area / flux) {summary['mean_residence_time_s']:.2f} s; blend time {blend}"

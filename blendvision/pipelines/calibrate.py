@@ -14,7 +14,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from blendvision.calibration import Calibration, fit_calibration, from_bed_reference
+from blendvision.calibration import (
+    RESIDUAL_REFUSE_RADII,
+    RESIDUAL_WARN_RADII,
+    Calibration,
+    fit_calibration,
+    from_bed_reference,
+)
+from blendvision.errors import AnalysisError
 from blendvision.results import SavedResult
 from model.params import EXPERIMENT_DRUM
 
@@ -32,6 +39,8 @@ class CalibrateOptions:
 
     Either ``point_pairs`` (two or more ``((px, py), (x_m, y_m))``) or ``corner_px`` (the bed
     corner's column, optionally with its row) and ``bottom_px`` (the drum bottom, pixels).
+    ``axis_outside_frame``: accept a drum axis that maps outside the frame (a camera that sees
+    only part of the drum, as chapter 3's saw "only the lower right corner"); refused otherwise.
     """
 
     frame: int = 0
@@ -46,6 +55,7 @@ class CalibrateOptions:
     fps: float | None = None
     flip: str = "none"
     rotate_deg: int = 0
+    axis_outside_frame: bool = False
 
     def __post_init__(self) -> None:
         if self.frame < 0:
@@ -75,7 +85,11 @@ class CalibrateOptions:
 
 @dataclass(frozen=True, kw_only=True)
 class CalibrationResult(SavedResult):
-    """The result of :func:`calibrate_frame`: the calibration, the frame and the bed it draws."""
+    """The result of :func:`calibrate_frame`: the calibration, the frame and the bed it draws.
+
+    ``warnings``: one-line warnings about the fit (:func:`fit_warnings`), also written to
+    calibration.json's ``warnings``.
+    """
 
     command: ClassVar[str] = "calibrate"  # manifest.json's command (this result has no summary)
 
@@ -84,17 +98,53 @@ class CalibrationResult(SavedResult):
     gray: Any
     bed: Any
     options: CalibrateOptions
+    warnings: tuple[str, ...] = ()
 
     def figures(self) -> dict[str, Figure]:
         return {"calibration.png": calibration_figure(self.gray, self.calibration, bed=self.bed)}
 
     def write(self, out: OutputDir) -> None:
-        out.write_json("calibration.json", self.calibration.to_json())
+        out.write_json("calibration.json", {**self.calibration.to_json(), "warnings": list(self.warnings)})
         for name, fig in self.figures().items():
             out.write_figure(name, fig)
 
     def _inputs(self) -> list[str]:
         return [self.source]
+
+
+def fit_warnings(calibration: Calibration, frame_size: tuple[int, int], *,
+                 axis_outside_frame: bool = False) -> tuple[str, ...]:
+    """Check a fitted calibration against its frame: refuse what maps no drum, warn of a loose fit.
+
+    Raises AnalysisError when the drum axis maps outside the frame (unless
+    ``axis_outside_frame``) or the rms residual exceeds :data:`RESIDUAL_REFUSE_RADII` of the
+    drum radius. Returns the warnings: reference pixels outside the frame, a residual above
+    :data:`RESIDUAL_WARN_RADII` of the radius.
+    """
+    width, height = frame_size
+    cx, cy = calibration.centre_px
+    radius_px = calibration.radius_px
+    if not axis_outside_frame and not calibration.axis_in_frame(frame_size):
+        hint = (" (--corner is the bed's corner to the right of --bottom in the upright view)"
+                if calibration.model == "bed-reference" else "")
+        raise AnalysisError(f"the drum axis maps to pixel ({cx:.1f}, {cy:.1f}), outside the {width}x{height} "
+                            f"frame: check the reference points{hint}, or give --axis-outside-frame for a "
+                            "camera that sees only part of the drum")
+    share = calibration.residual_radii
+    numbers = (f"rms residual {calibration.rms_residual_px:.3g} px is {100 * share:.3g} % of the drum radius "
+               f"({radius_px:.1f} px)")
+    if share > RESIDUAL_REFUSE_RADII:
+        raise AnalysisError(f"the reference points fit no one drum: {numbers}, more than the "
+                            f"{100 * RESIDUAL_REFUSE_RADII:g} % refused; check each point")
+    warnings = []
+    off = calibration.points_off_frame(frame_size)
+    if off:
+        warnings.append(f"reference pixel(s) {[[round(v, 1) for v in p] for p in off]} lie outside the "
+                        f"{width}x{height} frame: check them if that was not intended")
+    if share > RESIDUAL_WARN_RADII:
+        warnings.append(f"{numbers}, more than {100 * RESIDUAL_WARN_RADII:g} %: the reference points agree less "
+                        "well than the rim can be found; check them (--model affine for non-square pixels)")
+    return tuple(warnings)
 
 
 def calibrate_frame(source: str | os.PathLike[str], *,
@@ -103,11 +153,19 @@ def calibrate_frame(source: str | os.PathLike[str], *,
 
     The bed in the figure is drawn at the surface angle the calibration was built with.
 
+    Raises
+    ------
+    ValueError
+        Reference points that give no map, or a map that puts the drum entirely off the frame.
+    AnalysisError
+        A drum axis outside the frame (without ``axis_outside_frame``), or reference points
+        that fit no one drum (:func:`fit_warnings`).
+
     Examples
     --------
     >>> import blendvision as bv
-    >>> r = bv.calibrate_frame("run.avi", options=bv.CalibrateOptions(
-    ...     corner_px=(52.0,), bottom_px=(144.0, 182.0)))  # doctest: +SKIP
+    >>> r = bv.calibrate_frame("sample_frames/drum.avi", options=bv.CalibrateOptions(
+    ...     corner_px=(225.84, 69.32), bottom_px=(143.5, 181.9), surface_angle_deg=33.0))  # doctest: +SKIP
     >>> r.calibration.px_per_m  # doctest: +SKIP
     """
     from blendvision.video import Orientation, read_frame
@@ -132,9 +190,11 @@ def calibrate_frame(source: str | os.PathLike[str], *,
         calibration = fit_calibration([p for p, _ in o.point_pairs], [m for _, m in o.point_pairs],
                                       drum_radius_m=o.drum_radius_m, model=o.model,  # type: ignore[arg-type]
                                       mirrored=o.mirrored, frame_size=(width, height), **orient)
-    calibration.check_frame((width, height))
+    calibration.check_frame((width, height), warn_points=False)  # fit_warnings says it, after its refusals
+    warnings = fit_warnings(calibration, (width, height), axis_outside_frame=o.axis_outside_frame)
     used = (calibration.reference or {}).get("surface_angle_rad")
-    return CalibrationResult(source=name, calibration=calibration, gray=frame.gray, bed=o.bed(used), options=o)
+    return CalibrationResult(source=name, calibration=calibration, gray=frame.gray, bed=o.bed(used), options=o,
+                             warnings=warnings)
 
 
 def calibration_figure(gray: Any, calibration: Calibration, *, bed: Any = None, title: str = "") -> Figure:

@@ -44,6 +44,11 @@ if TYPE_CHECKING:
     from blendvision.outputs import OutputDir
 
 
+#: seed.json's warning when the drum speed of the video is not given.
+NO_RPM_WARNING = ("the drum speed of the video is not known (no --rpm): seed.json records rpm null, and "
+                  "`simulate --tracers` will run at its own --rpm or the preset's speed")
+
+
 @dataclass(frozen=True, kw_only=True)
 class SeedOptions:
     """Options of :func:`seed_from_video` (the flags of ``blendvision seed``).
@@ -60,6 +65,8 @@ class SeedOptions:
     target_surface_angle_deg : turn the tracers onto this surface angle (the simulation's), degrees.
     preset : instead, turn onto the failure angle of this preset (model.stability).
     fps : frame rate (required for image folders; default 1 for them).
+    rpm : drum speed of the video, rev/min (None: not known). Recorded in seed.json, so that
+        ``simulate --tracers`` runs at it; ``preset``'s failure angle is taken at it.
     markers : MarkerOptions
         Marker classification (:mod:`blendvision.markers`), as in analyze: automatic
         threshold, gap rejection, illumination correction or colour mode, decided within
@@ -80,6 +87,7 @@ class SeedOptions:
     target_surface_angle_deg: float | None = None
     preset: str | None = None
     fps: float | None = None
+    rpm: float | None = None
     markers: MarkerOptions = field(default_factory=MarkerOptions)
 
     def __post_init__(self) -> None:
@@ -101,6 +109,8 @@ class SeedOptions:
                              f"got {self.target_surface_angle_deg:g}")
         if self.target_surface_angle_deg is not None and self.preset is not None:
             raise ValueError("give --target-surface-angle-deg or --preset, not both")
+        if self.rpm is not None and not (math.isfinite(self.rpm) and self.rpm > 0):
+            raise ValueError(f"--rpm must be a drum speed > 0 rev/min, got {self.rpm!r}")
         if self.preset is not None and self.preset not in PRESETS:
             raise ValueError(f"--preset {self.preset!r} is not one of {', '.join(sorted(PRESETS))}")
         if len(self.grid_cells) != 2 or min(self.grid_cells) < 1:
@@ -119,6 +129,11 @@ class SeedSummary(Summary):
     def n_tracers(self) -> int:
         """Tracers placed."""
         return self.details["n_tracers"]
+
+    @property
+    def rpm(self) -> float | None:
+        """Drum speed of the seeded video (rev/min), None when not given."""
+        return self.details["rpm"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -162,6 +177,7 @@ def _target_angle_rad(o: SeedOptions, calibration: Calibration) -> float | None:
         return math.radians(o.target_surface_angle_deg)
     if o.preset is None:
         return None
+    from model.params import resolve_setup
     from model.stability import slope_stability
 
     preset = PRESETS[o.preset]
@@ -171,7 +187,9 @@ def _target_angle_rad(o: SeedOptions, calibration: Calibration) -> float | None:
     if not math.isclose(preset.drum.fill_fraction, o.fill_fraction, rel_tol=1e-6):
         raise ValueError(f"--preset {o.preset} fills {preset.drum.fill_fraction:.4f} of the drum but "
                          f"--fill-fraction is {o.fill_fraction:.4f}")
-    return slope_stability(preset.drum, preset.operation, preset.material).epsilon_rad
+    # at the video's speed when it is known: simulate --tracers runs at it (the angle depends on omega)
+    drum, operation, material = resolve_setup(o.preset, rpm=o.rpm)
+    return slope_stability(drum, operation, material).epsilon_rad
 
 
 def _region(o: SeedOptions, calibration: Calibration, gray: np.ndarray) -> BedRegion:
@@ -206,9 +224,9 @@ def seed_from_video(source: str | os.PathLike[str], calibration: str | os.PathLi
     Examples
     --------
     >>> import blendvision as bv
-    >>> r = bv.seed_from_video("run.avi", "run_calibration/calibration.json",
-    ...                        options=bv.SeedOptions(frame=0))  # doctest: +SKIP
-    >>> r.save("run_seed")  # doctest: +SKIP
+    >>> r = bv.seed_from_video("sample_frames/drum.avi", "sample_frames/calibration.json",
+    ...                        options=bv.SeedOptions(frame=45, surface_angle_deg=33.0, rpm=9.2))  # doctest: +SKIP
+    >>> r.save("results/seed")  # doctest: +SKIP
     """
     from blendvision.pipelines.markersetup import region_markers, region_setup
     from blendvision.video import FrameRange, Orientation, iter_frames, read_frame
@@ -270,6 +288,8 @@ def seed_from_video(source: str | os.PathLike[str], calibration: str | os.PathLi
                           grid_cells=o.grid_cells, rng=np.random.default_rng(o.seed), frame_bed=frame_bed,
                           markers=markers_of(pixels))
     details = {
+        "video": name,
+        "rpm": o.rpm,
         "frame": frame.index,
         "time_s": frame.time_s,
         "frame_choice": "auto (marker count settled)" if auto else "given",
@@ -293,9 +313,10 @@ def seed_from_video(source: str | os.PathLike[str], calibration: str | os.PathLi
     }
     table = seeded.tracers if target_rad is None else rotate_tracers(
         seeded.tracers, target_rad - math.radians(angle_deg))
+    warnings = () if o.rpm is not None else (NO_RPM_WARNING,)
     return SeedResult(source=name, calibration_source=cal_source, tracers=table, cells=seeded.cells,
-                      marker_counts=counts, summary=SeedSummary(details=details), gray=frame.gray,
-                      calibration=cal, region=region, seeding=seeded, options=o)
+                      marker_counts=counts, summary=SeedSummary(details=details, warnings=warnings),
+                      gray=frame.gray, calibration=cal, region=region, seeding=seeded, options=o)
 
 
 def seeding_figure(gray: np.ndarray, calibration: Calibration, region: BedRegion, seeded: Seeding, *,

@@ -37,6 +37,60 @@ PEAK_COLUMNS = (
     "right_s",
 )
 
+#: Fraction of a series' range that a peak's prominence must reach (the first floor of
+#: :func:`find_peaks`' default): keeps the recycle peaks of chapter 4, ignores ripple.
+PEAK_RANGE_FRACTION = 0.1
+
+
+def sample_noise(values: npt.ArrayLike) -> float:
+    """Sample-to-sample noise (standard deviation) of a series, estimated robustly from itself.
+
+    ``1.4826 * MAD(diff(values)) / sqrt(2)``: the first differences of white noise of
+    standard deviation sigma have standard deviation ``sqrt(2) sigma``, and their median
+    absolute deviation (scaled by 1.4826, the normal consistency factor) ignores the few
+    large differences on the flanks of the peaks. For a video series this is the counting
+    noise of the grains in the window (binomial, ``sqrt(p(1-p)/n)`` at the level p),
+    measured rather than assumed; a smooth (simulated, noise-free) series gives nearly 0.
+    NaN samples are left out.
+    """
+    x = np.asarray(values, dtype=float)
+    d = np.diff(x[np.isfinite(x)])
+    if d.size == 0:
+        return 0.0
+    return 1.4826 * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(2.0)
+
+
+def noise_prominence_multiple(n_samples: int) -> float:
+    """How many times its sample noise (:func:`sample_noise`) a peak's prominence must exceed
+    in a series of ``n_samples``: ``2 sqrt(2 ln n)`` (7.4 at 30 s, 7.8 at 60 s, 8.1 at 120 s
+    of 30 fps video).
+
+    Why: the prominence of a peak made by noise alone is the noise's rise from the lowest
+    sample of its bases to its top, at most the range of the noise over the record; the
+    largest of ``n`` Gaussian samples rarely exceeds ``sqrt(2 ln n)`` standard deviations
+    (the universal threshold of Donoho and Johnstone, 1994), so a rise above twice that is
+    not noise. Measured on white noise of 450 to 3600 samples: the most prominent noise
+    peak exceeds this multiple in 0-1 % of records (median 5.5-6.7 sigma, so a fixed 4 sigma
+    is exceeded in every record). Longer records get a slightly higher multiple because
+    they give noise more chances. Below 3 samples there are no peaks; the multiple is then 0.
+    """
+    if n_samples < 3:
+        return 0.0
+    return 2.0 * math.sqrt(2.0 * math.log(n_samples))
+
+
+def peak_prominence_floor(concentration: npt.ArrayLike) -> float:
+    """:func:`find_peaks`' default minimum prominence of a series: the larger of
+    :data:`PEAK_RANGE_FRACTION` of its range and :func:`noise_prominence_multiple` times its
+    :func:`sample_noise` (the counting-noise floor of peaks). NaN samples are left out."""
+    x = np.asarray(concentration, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return 0.0
+    span = float(x.max() - x.min())
+    return max(PEAK_RANGE_FRACTION * span, noise_prominence_multiple(x.size) * sample_noise(x))
+
+
 #: Re-exported from :mod:`blendvision.defaults` (their one home).
 DISSERTATION_BLEND_VARIANCE = defaults.DISSERTATION_BLEND_VARIANCE
 DISSERTATION_MARKER_FRACTION = defaults.MARKER_FRACTION
@@ -465,9 +519,11 @@ def find_peaks(
         mixed signal and peaks split in two are not counted as cycles; no
         constraint when the series has no dominant period.
     min_prominence : float, optional
-        Minimum prominence; default the larger of 10 % of the series' range and
-        4 x its sample-to-sample noise (MAD of the first differences / sqrt 2),
-        which ignores pixel noise but keeps the recycle peaks of chapter 4.
+        Minimum prominence; default :func:`peak_prominence_floor`: the larger of
+        10 % of the series' range and ``2 sqrt(2 ln n)`` times its sample-to-sample
+        noise (:func:`sample_noise`, :func:`noise_prominence_multiple`), the largest
+        prominence the counting noise of ``n`` samples gives by itself; so a noise
+        spike is not a peak, while a noise-free series keeps the 10 %-of-range rule.
     rel_height : float
         Height at which the width is measured, as a fraction of the prominence
         (0.5 = full width at half prominence).
@@ -494,12 +550,7 @@ def find_peaks(
     span = float(c.max() - c.min())
     if span == 0:
         return empty
-    if min_prominence is None:
-        # sample-to-sample noise, robustly: MAD of the first differences / sqrt(2)
-        noise = 1.4826 * float(np.median(np.abs(np.diff(c) - np.median(np.diff(c))))) / np.sqrt(2.0)
-        prominence = max(0.1 * span, 4.0 * noise)
-    else:
-        prominence = float(min_prominence)
+    prominence = peak_prominence_floor(c) if min_prominence is None else float(min_prominence)
     if min_separation_s is None:
         period = dominant_period_s(t, c)
         min_separation_s = None if period is None else 0.5 * period

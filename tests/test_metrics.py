@@ -260,8 +260,81 @@ def test_default_peaks_ignore_noise_on_the_mixed_tail():
     assert len(metrics.find_peaks(t, c, min_separation_s=0, min_prominence=0.1 * np.ptp(c))) > 100
     # ... the defaults (noise floor, half the dominant period apart) do not
     assert np.diff(peaks["time_s"]).min() >= 2.5  # no two apexes within half a cycle
-    early = peaks["time_s"].to_numpy()[peaks["time_s"].to_numpy() < 25]
-    assert_allclose(early, [2.5, 7.5, 12.5, 17.5, 22.5], atol=0.1)  # where the pulses stand out
+    apexes = 2.5 + 5.0 * np.arange(12)
+    found = peaks["time_s"].to_numpy()
+    # every peak found is a pulse: none on the mixed tail, where the pulses sink into the noise
+    assert np.abs(found[:, None] - apexes[None, :]).min(axis=1).max() <= 0.1
+    # and every pulse that rises above the counting-noise floor is found
+    floor = metrics.noise_prominence_multiple(t.size) * 0.012
+    standing_out = apexes[0.3 * np.exp(-apexes / 12) > floor]
+    assert standing_out.size == 3
+    assert np.abs(standing_out[:, None] - found[None, :]).min(axis=1).max() <= 0.1
+
+
+def camcorder_series(rng, *, n_pulses=6, period_s=6.0, duration_s=90.0, fps=30.0, level=0.05,
+                     window_px=2400.0):
+    """A recycle series as a camcorder measures it: return peaks every ``period_s`` that decay and
+    widen towards the mixed ``level`` and are gone after ``n_pulses`` cycles (the bed is mixed), plus
+    the counting noise of the n = window_px / 12 grains in the window: binomial, standard deviation
+    sqrt(c(1-c)/n) about the noise-free c (normal approximation). Returns t, noise-free c, measured c
+    and the apex times."""
+    t = np.arange(0.0, duration_s, 1.0 / fps)
+    clean = np.full(t.size, level)
+    apexes = 2.0 + period_s * np.arange(n_pulses)
+    for k, apex in enumerate(apexes):
+        clean += 0.25 * np.exp(-k / 3.0) * np.exp(-0.5 * ((t - apex) / (0.35 + 0.12 * k)) ** 2)
+    grains = window_px / 12.0
+    measured = clean + rng.standard_normal(t.size) * np.sqrt(clean * (1 - clean) / grains)
+    return t, clean, measured, apexes
+
+
+def test_counting_noise_spikes_are_not_peaks():
+    """On a camcorder-like series (period 6 s, 30 fps, 200 grains in the window) every peak found is
+    a return peak; the mixed tail (the last 54 s) gives none, and the first return is always found."""
+    for seed in range(10):
+        t, clean, c, apexes = camcorder_series(np.random.default_rng(seed))
+        found = metrics.find_peaks(t, c)["time_s"].to_numpy()
+        assert found.size >= 1 and abs(found[0] - apexes[0]) < 0.2, (seed, found)
+        nearest = np.abs(found[:, None] - apexes[None, :]).min(axis=1)
+        assert nearest.max() < 6.0 / 4, (seed, found)  # within a quarter period of a return peak
+
+
+def test_a_clean_series_keeps_the_peaks_it_had():
+    """Noise-free series (simulated ones): the noise floor is far below 10 % of the range, so the peaks
+    are those of the range rule alone, as before the floor existed."""
+    t, clean, _, apexes = camcorder_series(np.random.default_rng(0))
+    t2, c2, _ = pulse_train(period_s=6.0, sigma_s=0.5, n=5)
+    for time_s, c in ((t, clean), (t2, c2)):
+        assert metrics.peak_prominence_floor(c) == 0.1 * np.ptp(c)
+        pd.testing.assert_frame_equal(find_peaks(time_s, c), find_peaks(time_s, c, min_prominence=0.1 * np.ptp(c)))
+    assert_allclose(find_peaks(t, clean)["time_s"], apexes, atol=1 / 30)  # every return, the smallest included
+
+
+def test_the_noise_multiple_bounds_what_white_noise_makes_of_itself():
+    """The reason for 2 sqrt(2 ln n): the most prominent peak of white noise stays below it times the
+    noise in at least 98 % of records (a fixed 4 x the noise is exceeded in every one)."""
+    rng = np.random.default_rng(5)
+    n = 1800  # one minute at 30 fps
+    t = np.arange(n) / 30.0
+    with_peaks, above_4 = 0, 0
+    for _ in range(200):
+        z = 0.3 + 0.01 * rng.standard_normal(n)
+        with_peaks += len(find_peaks(t, z)) > 0
+        above_4 += len(find_peaks(t, z, min_prominence=4 * metrics.sample_noise(z))) > 0
+    assert with_peaks <= 4, with_peaks
+    assert above_4 == 200
+
+
+def test_sample_noise_and_the_noise_multiple():
+    rng = np.random.default_rng(2)
+    z = 0.02 * rng.standard_normal(20000)
+    assert_allclose(metrics.sample_noise(z), 0.02, rtol=0.03)
+    assert_allclose(metrics.sample_noise(np.where(np.arange(20000) % 1000 == 0, np.nan, z)), 0.02, rtol=0.03)
+    t = np.arange(0.0, 60.0, 1 / 30)
+    assert metrics.sample_noise(np.sin(2 * np.pi * t / 6.0)) < 0.03  # a smooth series: slope only
+    assert metrics.sample_noise([1.0]) == 0.0 and metrics.peak_prominence_floor([np.nan]) == 0.0
+    assert_allclose([metrics.noise_prominence_multiple(n) for n in (900, 1800, 3600)], [7.38, 7.74, 8.09], atol=0.01)
+    assert metrics.noise_prominence_multiple(2) == 0.0
 
 
 def test_dominant_period_is_not_fooled_by_noise_that_apex_spacing_follows():

@@ -17,8 +17,9 @@ by the same code. The pipeline of one pair:
    grid in the measured clock and adds normalised concentrations, running
    variances (eq. 3-1, the same half window in seconds for both) and
    normalised variances.
-3. :func:`pair_metrics` computes cycle time, peak widths, blend time and the
-   discrepancy of the variance and concentration curves;
+3. :func:`pair_metrics` computes cycle time, peak widths (each measured peak
+   beside the simulated peak of the same cycle, :func:`pair_peaks`), blend time
+   and the discrepancy of the variance and concentration curves;
    :func:`compare_pair` runs the three steps.
 """
 
@@ -567,6 +568,104 @@ def _rms_max(diff: FloatArray) -> tuple[float | None, float | None]:
     return float(np.sqrt(np.mean(diff**2))), float(np.max(np.abs(diff)))
 
 
+#: Two apexes, one of each series, are the same cycle's peak when their cycle counts
+#: (:class:`PeakPairing`) lie within this fraction of a cycle of each other. A quarter:
+#: the peaks of one series are at least half a period apart
+#: (:func:`blendvision.metrics.find_peaks`' default separation), so within a quarter cycle
+#: of an apex there is at most one apex of the other series; and an apex displaced by more
+#: than a quarter cycle is nearer to the middle between two cycles than to its own cycle,
+#: so calling it that cycle's peak would be a guess.
+PEAK_PAIRING_FRACTION = 0.25
+
+
+@dataclass(frozen=True)
+class PeakPairing:
+    """How the peaks of a measured and a simulated series are paired (:func:`pair_peaks`).
+
+    Each apex time ``t`` (s, on the measured clock) is counted in its own series' cycles
+    from a common origin, ``(t - origin_s) / period_s``, with ``measured_period_s`` or
+    ``simulated_period_s``; a measured and a simulated apex are the same cycle's peak when
+    their counts are mutually nearest and at most ``tolerance_cycles`` apart. With equal
+    periods this is pairing by apex time within ``tolerance_cycles`` periods; with a model
+    whose cycle is 10 % longer the k-th returns still pair, although they drift apart
+    by 0.1 k periods on the clock. ``origin_s`` is the first measured apex (where
+    first-peak alignment also puts the first simulated apex).
+    """
+
+    origin_s: float
+    measured_period_s: float
+    simulated_period_s: float
+    tolerance_cycles: float = PEAK_PAIRING_FRACTION
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.origin_s):
+            raise ValueError(f"origin_s must be finite, got {self.origin_s}")
+        for name in ("measured_period_s", "simulated_period_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number of seconds, got {value}")
+        if not (np.isfinite(self.tolerance_cycles) and 0 <= self.tolerance_cycles < 0.5):
+            raise ValueError(f"tolerance_cycles must lie in [0, 0.5), got {self.tolerance_cycles}")
+
+    def describe(self) -> str:
+        """The rule in words, for the outputs' ``how``."""
+        periods = (f"{self.measured_period_s:.3g} s" if self.measured_period_s == self.simulated_period_s else
+                   f"{self.measured_period_s:.3g} s measured, {self.simulated_period_s:.3g} s simulated")
+        return (f"apexes counted in each run's own cycle time ({periods}) from the first measured apex "
+                f"at {self.origin_s:.3g} s, paired when mutually nearest within {self.tolerance_cycles:g} cycle")
+
+
+def peak_pairing(aligned: pd.DataFrame, measured_peaks: pd.DataFrame) -> PeakPairing | None:
+    """The :class:`PeakPairing` of an aligned pair (:func:`aligned_frame`): each run's period is
+    its cycle time as the verdict states it (:func:`blendvision.metrics.autocorrelation_period_s`
+    of its normalised series over its own range of the grid: the spacing of the autocorrelation
+    peaks, which the widening of decaying peaks biases less than the first lag), the other run's
+    when it has none; the origin is the first apex of ``measured_peaks``. None when the measured
+    run has no peak or neither run has a period (then no peak is paired)."""
+    t = aligned["time_s"].to_numpy()
+    periods = {}
+    for name in ("measured", "simulated"):
+        c = aligned[f"{name}_normalised"].to_numpy()
+        own = np.isfinite(c)
+        periods[name] = metrics.autocorrelation_period_s(t[own], c[own]) if own.sum() >= 4 else None
+    pm = periods["measured"] or periods["simulated"]
+    ps = periods["simulated"] or periods["measured"]
+    if measured_peaks.empty or pm is None or ps is None:
+        return None
+    return PeakPairing(float(measured_peaks["time_s"].iloc[0]), pm, ps)
+
+
+def pair_peaks(measured_time_s: npt.ArrayLike, simulated_time_s: npt.ArrayLike, *,
+               pairing: PeakPairing | None) -> npt.NDArray[np.intp]:
+    """Pair peaks by apex time: per measured apex, the index of its simulated partner, or -1.
+
+    Apex times (s, one clock) are counted in cycles as ``pairing`` says; a measured and a
+    simulated apex are paired when each is the other's nearest and they are at most
+    ``pairing.tolerance_cycles`` apart. Every apex has at most one partner and pairs never
+    cross (mutually nearest apexes keep their order), so a peak missing from one series
+    leaves its neighbour in the other series unpaired instead of shifting every later pair
+    by one. All -1 when ``pairing`` is None or a series has no peak.
+    """
+    m = np.asarray(measured_time_s, dtype=float)
+    s = np.asarray(simulated_time_s, dtype=float)
+    partner = np.full(m.size, -1, dtype=np.intp)
+    if pairing is None or m.size == 0 or s.size == 0:
+        return partner
+    gap = np.abs((m[:, None] - pairing.origin_s) / pairing.measured_period_s
+                 - (s[None, :] - pairing.origin_s) / pairing.simulated_period_s)
+    nearest_s = np.argmin(gap, axis=1)
+    nearest_m = np.argmin(gap, axis=0)
+    rows = np.arange(m.size)
+    ok = (nearest_m[nearest_s] == rows) & (gap[rows, nearest_s] <= pairing.tolerance_cycles + 1e-9)
+    partner[ok] = nearest_s[ok]
+    return partner
+
+
+def _peak_records(peaks: pd.DataFrame, which: npt.NDArray[np.intp]) -> list[dict[str, float | int]]:
+    return [{"peak": int(i), "time_s": float(peaks["time_s"].iloc[i]), "width_s": float(peaks["width_s"].iloc[i])}
+            for i in which.tolist()]
+
+
 def pair_metrics(
     aligned: pd.DataFrame, levels: dict[str, float], *, rpm: float | None,
     options: CompareOptions = CompareOptions(),
@@ -574,7 +673,10 @@ def pair_metrics(
     """Chapter 4's criteria for one aligned pair; returns (metrics, measured peaks, simulated peaks).
 
     Peaks are found by :func:`blendvision.metrics.find_peaks` on each run's
-    normalised concentration over its own range of the grid; cycle time by
+    normalised concentration over its own range of the grid; the widths of the
+    first ``options.n_peak_widths`` measured peaks are set beside those of their
+    simulated partners in time (:func:`pair_peaks` with :func:`peak_pairing`),
+    never beside the simulated peak of the same rank; cycle time by
     :func:`blendvision.metrics.cycle_time`; blend time by
     :func:`blendvision.metrics.blend_time` on the normalised variance with
     the same threshold on the normalised variance for both: ``blend_fraction *
@@ -607,13 +709,22 @@ def pair_metrics(
         "simulated_n_intervals": cycles["simulated"]["n_intervals"],
         "measured_std_s": cycles["measured"]["std_s"], "simulated_std_s": cycles["simulated"]["std_s"],
         "how": "median spacing of successive concentration-peak apexes (metrics.find_peaks, "
-               "prominence >= 10 % of each series' range; metrics.cycle_time)",
+               "prominence above the larger of 10 % of each series' range and its counting-noise floor; "
+               "metrics.cycle_time)",
     }
+    pm, ps = peaks["measured"], peaks["simulated"]
+    pairing = peak_pairing(aligned, pm)
+    partner = pair_peaks(pm["time_s"], ps["time_s"], pairing=pairing)
     widths = []
     for i in range(options.n_peak_widths):
-        wm = float(peaks["measured"]["width_s"].iloc[i]) if i < len(peaks["measured"]) else None
-        ws = float(peaks["simulated"]["width_s"].iloc[i]) if i < len(peaks["simulated"]) else None
-        widths.append({"peak": i, "measured_s": wm, "simulated_s": ws, "difference_s": _difference(wm, ws)})
+        j = int(partner[i]) if i < len(pm) else -1
+        wm = float(pm["width_s"].iloc[i]) if i < len(pm) else None
+        ws = float(ps["width_s"].iloc[j]) if j >= 0 else None
+        widths.append({"peak": i, "measured_s": wm, "simulated_s": ws, "difference_s": _difference(wm, ws),
+                       "measured_time_s": float(pm["time_s"].iloc[i]) if i < len(pm) else None,
+                       "simulated_time_s": float(ps["time_s"].iloc[j]) if j >= 0 else None,
+                       "simulated_peak": j if j >= 0 else None})
+    paired_s = partner[partner >= 0]
     overlap = np.isfinite(aligned["measured"]) & np.isfinite(aligned["simulated"])
     vm = aligned["measured_variance_normalised"].to_numpy()
     vs = aligned["simulated_variance_normalised"].to_numpy()
@@ -639,8 +750,15 @@ def pair_metrics(
         "cycle_time": cycle,
         "peak_widths": {
             "rows": widths,
-            "how": "full width at half prominence of the first peaks (metrics.find_peaks), "
-                   "paired in order",
+            "pairing": None if pairing is None else dataclasses.asdict(pairing),
+            "unpaired_measured": _peak_records(pm, np.flatnonzero(partner < 0)),
+            "unpaired_simulated": _peak_records(ps, np.setdiff1d(np.arange(len(ps)), paired_s)),
+            "how": "full width at half prominence of the first measured peaks (metrics.find_peaks, prominence "
+                   "above the larger of 10 % of the range and the counting-noise floor), each beside the "
+                   "simulated peak of the same cycle ("
+                   + ("no peak paired: no measured peak, or no cycle time on either side" if pairing is None
+                      else pairing.describe())
+                   + "); an unpaired peak is listed as unpaired, never shifted into the next pair",
         },
         "blend_time": {
             "criterion": f"running variance (eq. 3-1) of concentration / p below {threshold:.4g} "
@@ -747,7 +865,8 @@ def series_quantities(
     variance of c / p, eq. 3-1, half window ``options.half_window_s``, below
     ``threshold``; default the series' own ``blend_fraction * p(1-p) / p^2``);
     ``peak_widths_s`` (first ``options.n_peak_widths`` full widths at half
-    prominence); ``decay_rate`` (:func:`decay_rate_per_cycle`, stopping at the
+    prominence); ``peaks`` (``time_s`` and ``width_s`` of every peak found, for pairing
+    by time); ``decay_rate`` (:func:`decay_rate_per_cycle`, stopping at the
     higher of the threshold and ``floor``, both in units of (c / p)^2).
     NaN samples (outside the run's range on a common grid) are left out.
     """
@@ -779,6 +898,7 @@ def series_quantities(
         "blend_time_s": blend,
         "blend_at_first_window": metrics.blended_from_start(t, variance, blend),
         "peak_widths_s": [float(w) for w in peaks["width_s"].iloc[: options.n_peak_widths]],
+        "peaks": {"time_s": [float(x) for x in peaks["time_s"]], "width_s": [float(w) for w in peaks["width_s"]]},
         "decay_rate": decay_rate_per_cycle(t, variance, period_s=period_s, stop_level=stop),
         "dt_s": dt,
     }
@@ -847,14 +967,17 @@ def _row(quantity: str, unit: str, measured: float | None, uncertainty: float | 
 
 def verdict(
     measured: Run, aligned: pd.DataFrame, levels: dict[str, float], *, threshold: float,
-    floor: float | None, options: CompareOptions = CompareOptions(),
+    floor: float | None, pairing: PeakPairing | None, options: CompareOptions = CompareOptions(),
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The verdict table of one pair: rows with columns :data:`VERDICT_COLUMNS`, and the details.
 
     Quantities (each run's own: :func:`series_quantities`): cycle time
     (dominant period of c / p), blend time (the same normalised ``threshold``
-    for both, times on the measured clock), the widths of the first peaks, the
-    mixed level and the variance decay rate per cycle. The measured
+    for both, times on the measured clock), the widths of the first measured
+    peaks, each against the simulated peak of the same cycle (:func:`pair_peaks` with
+    ``pairing``; none when there is no partner) and its uncertainty from the variants'
+    peaks at the same apex (the measured period for both sides), the mixed level and
+    the variance decay rate per cycle. The measured
     uncertainty is expanded (coverage factor 2 where it is statistical)::
 
         U = sqrt(band^2 + halves^2 + (2 u_stat)^2)
@@ -897,9 +1020,31 @@ def verdict(
         if u_period is not None else "dominant period; too short for a segment spread (lag resolution only)")
     add("blend time", "s", lambda q: q["blend_time_s"], res, "blend_time",
         "upper bound (blended at the first complete window)" if nominal["blend_at_first_window"] else "")
+    apexes = nominal["peaks"]["time_s"]
+
+    def partner(q: dict[str, Any], i: int) -> int:
+        """Index of ``q``'s peak paired in time with the i-th nominal measured peak, or -1."""
+        if i >= len(apexes):
+            return -1
+        if q is nominal:
+            return i
+        rule = pairing if q is sim or pairing is None else dataclasses.replace(
+            pairing, simulated_period_s=pairing.measured_period_s)  # a variant: the same run, the same cycle
+        return int(pair_peaks(apexes, q["peaks"]["time_s"], pairing=rule)[i])
+
+    def paired_width(q: dict[str, Any], i: int) -> float | None:
+        j = partner(q, i)
+        return float(q["peaks"]["width_s"][j]) if j >= 0 else None
+
     for i in range(options.n_peak_widths):
-        add(f"width of peak {i + 1}", "s",
-            lambda q, i=i: q["peak_widths_s"][i] if i < len(q["peak_widths_s"]) else None, res, "peak_width")
+        j, note = partner(sim, i), ""
+        if j >= 0:
+            note = f"apexes at {apexes[i]:.3g} s (measured) and {sim['peaks']['time_s'][j]:.3g} s (simulated)"
+        elif i < len(apexes):
+            note = ("no peak paired: neither run has a cycle time" if pairing is None else
+                    f"no simulated apex within {pairing.tolerance_cycles:g} cycle of the measured apex at "
+                    f"{apexes[i]:.3g} s")
+        add(f"width of peak {i + 1}", "s", lambda q, i=i: paired_width(q, i), res, "peak_width", note)
     n_cycles = max(1.0, nominal["tail_duration_s"] / (period["period_s"] or nominal["tail_duration_s"]))
     add("mixed level", "1", lambda q: q["mixed_level"], 2.0 * nominal["tail_std"] / np.sqrt(n_cycles),
         "mixed_level", f"mean of the last {options.tail_fraction:.0%} of each run; pixel vs tracer fraction")
@@ -1049,7 +1194,9 @@ def compare_pair(measured: Run, simulated: Run, *, options: CompareOptions = Com
     floor_raw = noise_floor(p_m, measured.context.window_px, pixels_per_grain=options.pixels_per_grain)
     floor = None if floor_raw is None else floor_raw / p_m**2
     threshold = result["blend_time"]["threshold"]
-    rows, details = verdict(measured, aligned, levels, threshold=threshold, floor=floor, options=options)
+    pairing = result["peak_widths"]["pairing"]
+    rows, details = verdict(measured, aligned, levels, threshold=threshold, floor=floor,
+                            pairing=None if pairing is None else PeakPairing(**pairing), options=options)
     checks = comparison_checks(measured, simulated, alignment, details, threshold=threshold, floor=floor,
                                aligned=aligned, options=options)
     if floor is not None:

@@ -35,14 +35,16 @@ PERIOD_S = 12.0
 
 
 def peak_series(time_s, *, period_s=PERIOD_S, first_s=4.0, level=0.05, n_peaks=6, scale=1.0,
-                noise=0.002):
+                noise=0.002, skip=()):
     """Recycle-like concentration: Gaussian peaks every ``period_s`` that widen and flatten
     towards the mixed ``level``, plus a little seeded noise (a pixel-count floor); the apexes
     are at ``first_s + n * period_s`` (the peaks are narrow enough that their neighbours do
-    not move them measurably)."""
+    not move them measurably); the peaks numbered in ``skip`` (0, 1, ...) are left out."""
     t = np.asarray(time_s, dtype=float)
     c = np.full_like(t, level) + noise * level * np.random.default_rng(7).standard_normal(t.size)
     for n in range(n_peaks):
+        if n in skip:
+            continue
         width = 0.4 + 0.15 * n
         c += level * 12.0 / (1 + n) ** 1.5 * np.exp(-0.5 * ((t - first_s - n * period_s) / width) ** 2)
     return scale * c

@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
 from blendvision import metrics
 from model import compare
@@ -20,9 +20,12 @@ from model.compare import (
     align,
     compare_pair,
     context_from_summary,
+    PeakPairing,
     noise_floor,
+    pair_peaks,
 )
 from test_compare import FPS, measured_run, peak_series
+from test_metrics import camcorder_series
 
 SQUARE_M = np.array([[0.0, 0.0], [0.02, 0.0], [0.02, 0.01], [0.0, 0.01]])
 CLEAN = {"rpm": 5.0, "radius_m": 0.1, "length_m": 0.3, "fill_fraction": 0.33, "window_m": SQUARE_M,
@@ -243,6 +246,109 @@ def test_missing_simulated_value_is_not_a_pass():
     pc = _clean_pair(n_sim_peaks=3)
     row = _verdict(pc)["width of peak 4"]
     assert row["status"] == "n/a" and row["simulated"] is None and "simulated side" in row["note"]
+
+
+def test_peaks_are_paired_by_time_and_the_unpaired_stay_unpaired():
+    six = PeakPairing(origin_s=0.0, measured_period_s=6.0, simulated_period_s=6.0)  # a quarter cycle = 1.5 s
+    assert_array_equal(pair_peaks([1.0, 7.0, 13.0, 25.0], [1.2, 13.1, 19.0, 25.5], pairing=six), [0, -1, 1, 3])
+    # mutually nearest: the simulated apex at 1.1 belongs to the measured one at 2, not to the one at 0
+    assert_array_equal(pair_peaks([0.0, 2.0], [1.1], pairing=dataclasses.replace(six, tolerance_cycles=0.4)), [-1, 0])
+    assert_array_equal(pair_peaks([0.0, 10.0], [1.5, 11.5], pairing=six), [0, 1])  # the tolerance is inclusive
+    assert_array_equal(pair_peaks([0.0, 10.0], [1.5, 11.5], pairing=dataclasses.replace(six, tolerance_cycles=0.2)),
+                       [-1, -1])
+    assert_array_equal(pair_peaks([0.0, 3.0], [0.0, 3.0], pairing=None), [-1, -1])
+    assert pair_peaks([], [1.0], pairing=six).size == 0
+    assert_array_equal(pair_peaks([1.0], [], pairing=six), [-1])
+
+
+def test_returns_pair_by_cycle_when_the_model_cycle_is_longer():
+    # a model whose cycle is 10 % longer: its k-th return lies 1.2 k s after the measured one
+    measured, simulated = 4.0 + 12.0 * np.arange(6), 4.0 + 13.2 * np.arange(6)
+    own = PeakPairing(origin_s=4.0, measured_period_s=12.0, simulated_period_s=13.2)
+    assert_array_equal(pair_peaks(measured, simulated, pairing=own), np.arange(6))
+    # on the measured clock alone (one period for both) the later returns drift out of a quarter cycle
+    clock = dataclasses.replace(own, simulated_period_s=12.0)
+    assert_array_equal(pair_peaks(measured, simulated, pairing=clock), [0, 1, 2, -1, -1, -1])
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"origin_s": np.nan}, "origin_s must be finite"),
+    ({"measured_period_s": 0.0}, "measured_period_s must be a positive number"),
+    ({"simulated_period_s": np.inf}, "simulated_period_s must be a positive number"),
+    ({"tolerance_cycles": 0.5}, r"tolerance_cycles must lie in \[0, 0.5\)"),
+    ({"tolerance_cycles": -0.1}, r"tolerance_cycles must lie in \[0, 0.5\)"),
+])
+def test_peak_pairing_checks_its_fields(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PeakPairing(**{"origin_s": 0.0, "measured_period_s": 6.0, "simulated_period_s": 6.0, **kwargs})
+
+
+def test_a_model_with_a_longer_cycle_has_its_widths_compared_return_by_return():
+    m = measured_run(duration_s=100.0, n_peaks=8)
+    ts = np.arange(0.0, 100.0, 1 / FPS)
+    slow = Run(m.label, ts, peak_series(ts, period_s=13.2, n_peaks=8), source="slow")  # +10 %
+    pc = compare_pair(m, slow)
+    block = pc.metrics["peak_widths"]
+    assert_allclose([block["pairing"][k] for k in ("measured_period_s", "simulated_period_s")], [12.0, 13.2],
+                    atol=2 / FPS)
+    rows = [r for r in block["rows"] if r["measured_s"] is not None]
+    assert len(rows) == 4 and [r["simulated_peak"] for r in rows] == [0, 1, 2, 3]
+    for r in rows:  # the k-th returns have the same shape in both series
+        assert_allclose(r["simulated_s"], r["measured_s"], rtol=0.01)
+
+
+@pytest.mark.parametrize("missing_from", ["measured", "simulated"])
+def test_a_peak_missing_from_one_series_does_not_shift_the_later_pairs(missing_from):
+    t = np.arange(0.0, 100.0, 1 / FPS)
+    full, gap = peak_series(t, n_peaks=8), peak_series(t, n_peaks=8, skip=(1,))  # no return at 16 s
+    m, s = (gap, full) if missing_from == "measured" else (full, gap)
+    pc = compare_pair(Run("m", t, m, source="measured"), Run("m", t, s, source="sim"))
+    assert pc.alignment.method == "first-peak" and abs(pc.alignment.offset_s) < 1e-9
+    block = pc.metrics["peak_widths"]
+    assert_allclose(block["pairing"]["measured_period_s"], 12.0, atol=1 / FPS)
+    assert block["pairing"]["tolerance_cycles"] == 0.25 and block["pairing"]["origin_s"] == pytest.approx(4.0)
+    rows, verdict = block["rows"], _verdict(pc)
+    if missing_from == "measured":
+        # the later returns fade below 10 % of the range: three measured peaks, the one at 16 s missing
+        assert_allclose([r["measured_time_s"] for r in rows[:3]], [4.0, 28.0, 40.0], atol=1 / FPS)
+        assert rows[3]["measured_s"] is None and rows[3]["simulated_s"] is None
+        assert [p["time_s"] for p in block["unpaired_simulated"]] == pytest.approx([16.0], abs=1 / FPS)
+    else:
+        assert rows[1]["simulated_s"] is None and rows[1]["simulated_peak"] is None
+        assert [p["time_s"] for p in block["unpaired_measured"]] == pytest.approx([16.0], abs=1 / FPS)
+        row = verdict["width of peak 2"]
+        assert row["status"] == "n/a" and "no simulated apex within 0.25 cycle of the measured apex at 16 s" in row["note"]
+    for i, r in enumerate(rows):
+        if r["simulated_s"] is None or r["measured_s"] is None:
+            continue
+        # each pair is one cycle's peak in both series, so the widths agree (the same peak shape)
+        assert_allclose(r["simulated_time_s"], r["measured_time_s"], atol=1 / FPS)
+        assert_allclose(r["simulated_s"], r["measured_s"], rtol=0.01)
+        assert verdict[f"width of peak {i + 1}"]["status"] == "pass"
+        assert abs(verdict[f"width of peak {i + 1}"]["relative_difference"]) < 0.01
+        assert "apexes at" in verdict[f"width of peak {i + 1}"]["note"]
+
+
+def test_the_verdict_compares_return_peaks_only_each_with_its_own_cycle():
+    """The issue's case: a camcorder-like measured series (counting noise of 200 grains, period 6 s,
+    30 fps) against its noise-free twin. Every measured peak in the width rows is a return peak (no
+    noise spike), and each is compared with the simulated peak of the same cycle."""
+    t, clean, noisy, apexes = camcorder_series(np.random.default_rng(3))
+    pc = compare_pair(Run("m", t, noisy, source="measured", context=RunContext(window_px=2400.0)),
+                      Run("m", t, clean, source="sim"), options=CompareOptions(align="none", n_peak_widths=10))
+    block = pc.metrics["peak_widths"]
+    quarter = block["pairing"]["tolerance_cycles"] * block["pairing"]["measured_period_s"]
+    assert_allclose(quarter, 6.0 / 4, rtol=0.02)
+    measured = [r for r in block["rows"] if r["measured_time_s"] is not None]
+    assert len(measured) >= 3
+
+    def cycle(apex_s):
+        return int(np.argmin(np.abs(apexes - apex_s)))
+
+    for r in measured:
+        assert abs(r["measured_time_s"] - apexes[cycle(r["measured_time_s"])]) < quarter, r
+        assert r["simulated_time_s"] is not None and cycle(r["simulated_time_s"]) == cycle(r["measured_time_s"]), r
+    assert block["unpaired_measured"] == []
 
 
 def test_decay_rate_of_an_exponential_is_its_rate_per_cycle():

@@ -266,11 +266,14 @@ def dense_velocities(
     pair_gap: int | None = None,
     expected_frames: int | None = None,
     on_pair: Callable[[Frame, Frame, dict[str, tuple[FloatArray, FloatArray]]], None] | None = None,
+    pair_stride: int = 1,
 ) -> dict[str, VelocityField]:
     """:func:`dense_velocity` of several methods in one pass over the frames: method -> field.
 
     The pair gap is chosen on the first method's first pair and shared. ``on_pair`` gets
-    ``(first, second, {method: (u_px_s, v_px_s)})`` of every pair.
+    ``(first, second, {method: (u_px_s, v_px_s)})`` of every pair computed. ``pair_stride``:
+    of the pairs (k, k + gap) only every ``pair_stride``-th is computed (the first one
+    included), so the mean spans the whole run at a fraction of the cost.
     """
     for method in methods:
         if method not in ("farneback", "dis"):
@@ -281,6 +284,8 @@ def dense_velocities(
         raise ValueError(f"window_px must be >= 3, got {window_px}")
     if pair_gap is not None and pair_gap < 1:
         raise ValueError(f"pair_gap must be >= 1, got {pair_gap}")
+    if isinstance(pair_stride, bool) or not isinstance(pair_stride, int) or pair_stride < 1:
+        raise ValueError(f"pair_stride must be a whole number >= 1, got {pair_stride!r}")
     dis = None
     if "dis" in methods:
         dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)  # type: ignore[attr-defined]  # not in the stubs
@@ -310,6 +315,7 @@ def dense_velocities(
     recent: list[Frame] = []
     gap = pair_gap
     pairs = 0
+    candidates = 0  # pairs (k, k + gap) seen, computed or not
     for frame in frames:
         indices.append(int(frame.index))
         recent.append(frame)
@@ -324,11 +330,15 @@ def dense_velocities(
         if gap is None or len(recent) <= gap:
             continue
         a = recent.pop(0)
+        candidate = candidates
+        candidates += 1
+        if candidate % pair_stride:
+            continue
         if expected_frames is not None:
             n_pairs = max(expected_frames - gap, 1)
-            block = min(pairs * min(SPREAD_BLOCKS, n_pairs) // n_pairs, SPREAD_BLOCKS - 1)
+            block = min(candidate * min(SPREAD_BLOCKS, n_pairs) // n_pairs, SPREAD_BLOCKS - 1)
         else:
-            block = pairs % SPREAD_BLOCKS
+            block = (candidate // pair_stride) % SPREAD_BLOCKS
         flows = {}
         for m in methods:
             px = first_step if first_step is not None and gap == 1 and m == methods[0] else flow_of(m, a, frame)
@@ -340,7 +350,7 @@ def dense_velocities(
     if pairs == 0 and len(recent) >= 2 and pair_gap is None:
         # fewer frames than the chosen gap: one pair over the whole run
         return dense_velocities(recent, methods=methods, window_px=window, texture_mask=texture_mask,
-                                pair_gap=len(recent) - 1, on_pair=on_pair)
+                                pair_gap=len(recent) - 1, on_pair=on_pair)  # (one pair: no stride)
     if pairs == 0:
         raise ValueError("dense_velocity needs at least two frames")
     out = {}

@@ -18,6 +18,7 @@ rises to the right (counter-clockwise rotation as the camera sees the end wall).
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Iterable
@@ -445,8 +446,21 @@ class SurfaceLine:
 
 
 def _interior(drum: DrumCircle, frame_size: tuple[int, int], *, margin_px: float, smooth_px: float) -> npt.NDArray[np.bool_]:
-    """Drum interior far enough from the rim that smoothing does not mix in the wall."""
-    return drum.mask(frame_size, margin_px=margin_px + 2 * smooth_px)
+    """Drum interior far enough from the rim that smoothing does not mix in the wall (read-only:
+    one array per drum and frame size, shared by every frame of a video)."""
+    return _interior_and_bottom(drum, tuple(frame_size), float(margin_px + 2 * smooth_px))[0]
+
+
+@functools.lru_cache(maxsize=16)
+def _interior_and_bottom(drum: DrumCircle, frame_size: tuple[int, ...], margin_px: float
+                         ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """The interior mask and its part more than 0.6 radii below the centre (read-only)."""
+    inner = drum.mask((int(frame_size[0]), int(frame_size[1])), margin_px=margin_px)
+    rows = np.arange(inner.shape[0])[:, None]
+    bottom = inner & (rows > drum.centre_y_px + 0.6 * drum.radius_px)
+    inner.setflags(write=False)
+    bottom.setflags(write=False)
+    return inner, bottom
 
 
 def bed_mask(gray: GrayImage, drum: DrumCircle, *, margin_px: float = 3.0, smooth_px: float = 3.0) -> npt.NDArray[np.bool_]:
@@ -489,8 +503,7 @@ def _split(gray: GrayImage, drum: DrumCircle, *, margin_px: float, smooth_px: fl
         separation = contrast / max(math.hypot(float(hi.std()), float(lo.std())), 1e-9)
     else:
         contrast = separation = 0.0
-    yy = np.mgrid[0:h, 0:w][0]
-    bottom = inner & (yy > drum.centre_y_px + 0.6 * drum.radius_px)
+    bottom = _interior_and_bottom(drum, (w, h), float(margin_px + 2 * smooth_px))[1]
     if contrast < MIN_CONTRAST or separation < MIN_SEPARATION or not bottom.any():
         # one region only: granular texture means bed everywhere, smooth means empty
         texture = float(np.median(np.abs(gray.astype(float) - smooth)[inner]))

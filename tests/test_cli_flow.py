@@ -52,7 +52,9 @@ def test_flow_with_rim_points_and_frame_range(frames_dir, tmp_path):
     assert main(["flow", str(frames_dir), "--fps", "30", "--frames", "1:5", "--rim", rim,
                  "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
-    assert s["drum"]["method"] == "points" and s["frames"] == {"first": 1, "last": 4, "count": 4, "pairs": 3}
+    assert s["drum"]["method"] == "points" and s["frames"] == {"first": 1, "last": 4, "count": 4, "pairs": 3,
+                                                           "pair_stride": 1, "pairs_requested": 60,
+                                                           "surface_stride": 3}
     assert_allclose(s["omega_rad_s"], SCENE.omega_rad_s, rtol=0.03)
 
 
@@ -150,3 +152,31 @@ def test_analyze_auto_window_starts_where_the_range_starts(frames_dir, tmp_path)
                      *extra, "--half-window", "1", "--out", str(out)]) == 0
         record = json.loads((out / "summary.json").read_text())["auto_window"]
         assert record["frames"][0] == first
+
+
+def test_sampled_pairs_give_the_every_pair_drum_speed_and_layer(tmp_path):
+    """``--pairs N`` computes N pairs spread over the run (and the surface at 10 frames a second):
+    the drum speed within 0.5 % and the layer within 5 % of ``--pairs all``, issue 27's tolerance."""
+    scene = FlowingDrumScene(seed=11)
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, g in enumerate(scene.frames(40)):
+        cv2.imwrite(str(folder / f"frame_{i:03d}.png"), g)
+    summaries = {}
+    for pairs in ("all", "8"):
+        out = tmp_path / f"flow_{pairs}"
+        assert main(["flow", str(folder), "--fps", str(scene.fps), "--pairs", pairs, "--out", str(out)]) == 0
+        summaries[pairs] = json.loads((out / "summary.json").read_text())
+    every, some = summaries["all"], summaries["8"]
+    assert every["frames"]["pair_stride"] == 1 and every["frames"]["surface_stride"] == 1
+    assert every["frames"]["pairs"] == 40 - every["pair_gap_frames"] and every["frames"]["count"] == 40
+    assert some["frames"]["pair_stride"] == 5 and some["frames"]["pairs"] == 8
+    assert some["frames"]["count"] < 40 and some["elapsed_s"] < every["elapsed_s"]
+    assert_allclose(some["omega_rad_s"], every["omega_rad_s"], rtol=0.005)
+    assert_allclose(some["delta0_px"], every["delta0_px"], rtol=0.05)
+
+
+def test_a_bad_pairs_count_exits_2_naming_the_option(frames_dir, tmp_path, capsys):
+    assert main(["flow", str(frames_dir), "--fps", "30", "--pairs", "0", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--pairs" in err[0] and not (tmp_path / "o").exists()

@@ -155,3 +155,23 @@ def test_the_command_line_keeps_ffmpegs_console_lines_off_stderr(tmp_path):
     assert not any(__import__("re").match(ffmpeg_line, line) for line in done.stderr.splitlines()), done.stderr
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["garbage_frames"]["decoder_errors"]["reported_by_decoder"] > 0
+
+
+def test_a_child_that_outlives_the_tap_neither_hangs_it_nor_loses_its_lines(capfd):
+    """A worker pool or resource tracker started inside the block inherits the pipe: closing does
+    not wait for it, and its later lines still reach the terminal."""
+    import sys
+    import time
+
+    tap = DecoderTap()
+    tap.__enter__()
+    child = subprocess.Popen([sys.executable, "-c", "import sys, time\ntime.sleep(1.0)\n"
+                              "print('a line of the child', file=sys.stderr)"])
+    os.write(2, b"before the end\n")
+    t0 = time.monotonic()
+    tap.__exit__(None, None, None)
+    assert time.monotonic() - t0 < 0.9  # closing did not wait for the child's end
+    child.wait(timeout=30)
+    time.sleep(0.2)
+    err = capfd.readouterr().err
+    assert "before the end\n" in err and "a line of the child" in err

@@ -12,6 +12,7 @@ import itertools
 import logging
 import math
 import os
+import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -34,6 +35,16 @@ log = logging.getLogger(__name__)
 
 #: Grid spacing of velocity.csv and of the figure's arrows, pixels.
 GRID_PX = 8
+#: Frame pairs ``flow`` computes by default, spread evenly over the run (FlowOptions.pairs).
+#: Chosen from the convergence measured on the synthetic flowing drums and the benchmark's
+#: 60 s videos (docs/performance.md): with 60 pairs the drum speed is within 0.5 % and the
+#: layer thickness within 5 % of the every-pair result, at about a thirtieth of its time.
+DEFAULT_PAIRS = 60
+#: Frames per second of video whose free surface is found (with FlowOptions.pairs set): every
+#: frame of a pair, and others at this rate (every 3rd frame at 30 fps). Ten a second resolve
+#: an avalanching surface's sawtooth (one slump per 1-2 s in the cohesive drums seen) and give
+#: the quasi-equilibrium surface hundreds of lines a minute.
+SURFACE_RATE_HZ = 10.0
 #: Columns of velocity.csv.
 VELOCITY_COLUMNS = ("x_px", "y_px", "u_px_s", "v_px_s", "rigid_u_px_s", "rigid_v_px_s", "region")
 
@@ -60,6 +71,11 @@ class FlowOptions:
     rim_px : three (x, y) rim points in pixels, or None to detect the rim.
     fps, flip, rotate_deg : frame rate and orientation.
     start_frame, stop_frame, step : frame range (stop exclusive).
+    pairs : int or None
+        Frame pairs whose optical flow is computed, spread evenly over the run (every
+        ``ceil(candidate pairs / pairs)``-th pair; default :data:`DEFAULT_PAIRS`), and the
+        free surface found at :data:`SURFACE_RATE_HZ` frames a second (and on every pair's
+        frames); None: every pair and every frame's surface.
     """
 
     method: str = "auto"
@@ -73,8 +89,12 @@ class FlowOptions:
     start_frame: int | None = None
     stop_frame: int | None = None
     step: int = 1
+    pairs: int | None = DEFAULT_PAIRS
 
     def __post_init__(self) -> None:
+        if self.pairs is not None and (isinstance(self.pairs, bool) or not isinstance(self.pairs, int)
+                                       or self.pairs < 1):
+            raise ValueError(f"--pairs must be a whole number of at least 1 (or 'all'), got {self.pairs!r}")
         if self.method not in ("auto", "dis", "farneback"):
             raise ValueError(f"--method must be auto, dis or farneback, got {self.method!r}")
         if not 0 < self.threshold_fraction < 1:
@@ -165,8 +185,10 @@ def measure_flow(source: str | os.PathLike[str], *, options: FlowOptions = FlowO
     o = options
     frame_range = FrameRange(start_frame=o.start_frame, stop_frame=o.stop_frame, step=o.step)
     orientation = Orientation(flip=o.flip, rotate_deg=o.rotate_deg)  # type: ignore[arg-type]
+    started = time.perf_counter()
     with FrameSource(source, fps=o.fps, orientation=orientation, frame_range=frame_range) as frames_in:
         frames = iter(progress(frames_in, total=frames_in.frame_count, label="flow"))
+        stride = _pair_stride(frames_in.frame_count, frames_in.frame_range, o)
         first = next(frames, None)
         if first is None:
             raise ValueError(f"no frames of {source} fall in the frame range (--frames)")
@@ -175,10 +197,13 @@ def measure_flow(source: str | os.PathLike[str], *, options: FlowOptions = FlowO
         lines: dict[int, sf.SurfaceLine] = {}
         readings: list[np.ndarray] = []
 
+        surface_stride = 1 if o.pairs is None else max(1, round(float(frames_in.fps) / SURFACE_RATE_HZ))
+
         def with_surface(stream):
-            for frame in stream:
-                lines[frame.index] = sf.find_surface(frame.gray, drum)
-                rows.append(sf.line_row(frame, lines[frame.index]))
+            for position, frame in enumerate(stream):
+                if position % surface_stride == 0 or position % stride == 0:
+                    lines[frame.index] = sf.find_surface(frame.gray, drum)
+                    rows.append(sf.line_row(frame, lines[frame.index]))
                 yield frame
 
         # auto: the drum speed from DIS, the layer from Farneback (FlowOptions.method)
@@ -187,8 +212,11 @@ def measure_flow(source: str | os.PathLike[str], *, options: FlowOptions = FlowO
 
         def read_surface(a, _b, flows):  # the surface speed below the first frame's own surface
             one = of.VelocityField(*flows[layer_method], 1, layer_method)
+            line_a = lines.pop(a.index)
+            for k in [k for k in lines if k < a.index]:  # frames of pairs not computed
+                del lines[k]
             try:
-                readings.append(of.surface_speed_px_s_of(one, drum, lines.pop(a.index), stations=o.stations))
+                readings.append(of.surface_speed_px_s_of(one, drum, line_a, stations=o.stations))
             except ValueError:  # that frame's surface misses the rim: no reading
                 pass
 
@@ -199,7 +227,7 @@ def measure_flow(source: str | os.PathLike[str], *, options: FlowOptions = FlowO
         try:
             fields = of.dense_velocities(with_surface(itertools.chain([first], frames)), methods=methods,
                                          texture_mask=texture, expected_frames=frames_in.frame_count,
-                                         on_pair=read_surface)
+                                         on_pair=read_surface, pair_stride=stride)
         except ValueError as exc:
             if "at least two frames" in str(exc):
                 raise ValueError(f"flow needs at least two frames of {source}; widen --frames") from None
@@ -235,7 +263,9 @@ def measure_flow(source: str | os.PathLike[str], *, options: FlowOptions = FlowO
         "video": str(source),
         "fps": fps,
         "frames": {"first": int(surface_df["frame"].iloc[0]), "last": int(surface_df["frame"].iloc[-1]),
-                   "count": len(surface_df), "pairs": field.pairs},
+                   "count": len(surface_df), "pairs": field.pairs, "pair_stride": stride,
+                   "pairs_requested": o.pairs, "surface_stride": surface_stride},
+        "elapsed_s": round(time.perf_counter() - started, 3),
         "drum": drum.to_json(),
         "surface": line.to_json(),
         "omega_rad_s": rigid.omega_rad_s,
@@ -262,6 +292,17 @@ def measure_flow(source: str | os.PathLike[str], *, options: FlowOptions = FlowO
     return FlowMeasurement(source=str(source), surface=surface_df, layer=layer, depth=depth,
                            velocity=velocity_table(layer_field, drum, rigid), summary=FlowSummary(details=details, warnings=tuple(warnings)),
                            drum=drum, line=line, first_frame=first, options=o)
+
+
+def _pair_stride(frame_count: int | None, frame_range: Any, o: FlowOptions) -> int:
+    """Every how many-th frame pair is computed for about ``o.pairs`` pairs over the run (1: all,
+    or when the number of frames is not known)."""
+    if o.pairs is None or frame_count is None:
+        return 1
+    first = frame_range.start_frame or 0
+    last = frame_count if frame_range.stop_frame is None else min(frame_count, frame_range.stop_frame)
+    frames = max(0, (last - first + frame_range.step - 1) // frame_range.step)
+    return max(1, math.ceil((frames - 1) / o.pairs))
 
 
 def velocity_table(field: of.VelocityField, drum: sf.DrumCircle, rigid: of.RigidRotation) -> pd.DataFrame:

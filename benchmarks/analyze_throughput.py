@@ -1,34 +1,30 @@
-"""Throughput and memory of ``blendvision analyze`` against a bare ``VideoCapture.grab()`` loop.
+"""Throughput of ``blendvision analyze`` and ``blendvision flow`` against bare decoding (issue 27).
 
-DESIGN.md's targets: ``analyze`` streams frames at no less than 0.9 x the bare decode rate of the
-same file, measured in one run, for every codec, whole process including start-up, and its peak
-memory does not grow with the video's length.
-
-What it does (everything in a temporary folder, removed afterwards unless ``--keep``):
+What it measures (everything in a temporary folder, removed afterwards unless ``--keep``):
 
 1. ``blendvision synth`` renders 720x480, 30 fps drum videos of ``--short-s`` (60) and
    ``--long-s`` (300) seconds as FFV1 (lossless), MJPEG and MPEG-4/XVID; H.264 (MP4, libx264,
    key frame every 30 frames) and DV (AVI, dvvideo, 4:1:1, 29.97 fps) are encoded from the FFV1
-   file with Debian's ``ffmpeg`` (OpenCV's wheel cannot write them); without ``ffmpeg`` those
-   codecs are skipped and say so.
-2. For each video, ``--repeats`` alternating rounds of: the bare grab loop in this process
-   (decoding only, FFmpeg's default threads), and the whole ``blendvision analyze`` command as
-   a fresh process (interpreter and CLI start-up, probing, reading, metrics, CSV/JSON/figures)
-   with ``BLENDVISION_DECODERS=2`` (the default) and ``=1``. The rate is frames / wall time; the
-   ratio analyze / grab uses the best (shortest) time of each, the least disturbed by other load
-   on the machine; the median of the per-round ratios is shown too.
-   Also the reader alone in this process (``FrameSource`` + marker counting, 2 and 1
-   decoders): the part of a run that scales with the video.
-3. Peak RSS of each analyze process from ``os.wait4`` (``ru_maxrss``) in a small launcher process
-   (see ``_LAUNCHER``: forked from this process it would carry this process's RSS), so it is the process's
-   own, not this one's.
-4. The fixed cost: a whole ``analyze`` process over the first ``FIXED_FRAMES`` frames only
-   (interpreter and imports, probing, window and bed-mask set-up, metrics, CSV/JSON, the two
-   figures), best of the rounds; "fixed cost excluded" is grab time / (analyze time - that),
-   the rate of the part that scales with the video.
+   file with Debian's ``ffmpeg`` (without it those codecs are skipped and say so).
+2. For each video, ``--repeats`` alternating rounds of the bare ``cv2.VideoCapture.grab()``
+   loop in this process (decoding only, FFmpeg's default threads) and one whole ``blendvision
+   analyze`` process with its defaults (decoder errors read, bed mask on, garbage test on):
+   wall seconds, CPU seconds (user + system, of this process for the loop, of the child for
+   analyze) and the child's peak RSS, best (shortest) of the rounds.
+3. Per codec, from the two lengths: the per-frame rate of analyze against bare decoding's,
+   ``(grab_long - grab_short) / (analyze_long - analyze_short)``, and analyze's fixed cost,
+   what is left of its short run after its per-frame cost, less the bare loop's own (the
+   issue's definitions); the whole-process ratio of each file is ``grab / analyze``.
+4. ``flow`` on a 60 s 720x480 drum with a flowing layer (MPEG-4): its default (sampled pairs)
+   against ``analyze`` of the same file in the same run, and against ``flow --pairs all`` (the
+   every-pair reference, minutes; ``--no-flow-reference`` skips it): time, drum speed, layer.
 
-Run: ``python benchmarks/analyze_throughput.py [--codecs ffv1,mjpg,xvid,h264,dv] [--markdown FILE]``.
-The load average before and after is printed: the figures mean little on a busy machine.
+``--json FILE`` writes the rows (benchmarks/results/analyze_throughput.json is the committed run,
+quoted by docs/performance.md between its ``analyze_throughput`` markers; tests/test_docs.py
+checks that the page's table is this script's table of that file). The load average before and
+after is printed: the figures mean little on a busy machine.
+
+Run: ``python benchmarks/analyze_throughput.py [--codecs xvid,h264,dv] [--json FILE] [--markdown FILE]``.
 """
 
 from __future__ import annotations
@@ -38,8 +34,8 @@ import contextlib
 import io
 import json
 import os
+import resource
 import shutil
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -48,86 +44,70 @@ from pathlib import Path
 
 import cv2
 
-DECODERS_ENV = "BLENDVISION_DECODERS"
 SYNTH_CODECS = {"ffv1": "ffv1", "mjpg": "mjpg", "xvid": "xvid"}
 FFMPEG_CODECS = {
     "h264": ("drum.mp4", ["-c:v", "libx264", "-preset", "medium", "-g", "30", "-pix_fmt", "yuv420p"]),
     "dv": ("drum_dv.avi", ["-c:v", "dvvideo", "-pix_fmt", "yuv411p", "-r", "30000/1001"]),
 }
+CODEC_NAMES = {"ffv1": "FFV1", "mjpg": "MJPEG", "xvid": "MPEG-4 (XVID)", "h264": "H.264", "dv": "DV"}
 
-
-def grab_loop(video: Path) -> tuple[int, float]:
-    """Frames and wall seconds of a bare ``grab()`` loop (decode only, OpenCV's defaults)."""
-    cap = cv2.VideoCapture(str(video), cv2.CAP_FFMPEG)
-    t0 = time.perf_counter()
-    n = 0
-    while cap.grab():
-        n += 1
-    elapsed = time.perf_counter() - t0
-    cap.release()
-    return n, elapsed
-
-
-def read_in_process(video: Path, window_file: Path, decoders: int) -> tuple[int, float]:
-    """Frames and wall seconds of the reader plus marker counting alone, in this process
-    (what ``analyze`` does per frame, without start-up, metrics and files)."""
-    from blendvision.concentration import concentration_series
-    from blendvision.video import FrameSource
-    from blendvision.window import load_window
-
-    window = load_window(window_file)
-    t0 = time.perf_counter()
-    with FrameSource(video, roi=window.bbox, decoders=decoders) as source:
-        n = len(concentration_series(source, window))
-    return n, time.perf_counter() - t0
-
-
-#: Frames of the short run that measures the fixed cost (start-up, probing, set-up, files, figures).
-FIXED_FRAMES = 30
-
-
-def run_analyze(video: Path, window: Path, out: Path, decoders: int, *, stop: int | None = None) -> tuple[float, float]:
-    """Wall seconds and peak RSS (MiB) of one whole ``blendvision analyze`` process
-    (of its first ``stop`` frames only when given)."""
-    shutil.rmtree(out, ignore_errors=True)
-    env = {**os.environ, DECODERS_ENV: str(decoders)}
-    cmd = [sys.executable, "-c", _LAUNCHER, sys.executable, "-c",
-           "import sys; from blendvision.cli import main; sys.exit(main())",
-           "analyze", str(video), "--window", str(window), "--out", str(out),
-           *([] if stop is None else ["--stop", str(stop)])]
-    proc = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    *_, last = proc.stderr.strip().splitlines() or [""]
-    if proc.returncode != 0 or not last.startswith("maxrss_kib "):
-        raise RuntimeError(f"analyze exited with {proc.returncode} on {video}: {proc.stderr.strip()}")
-    _, rss_kib, _, seconds = last.split()
-    return float(seconds), int(rss_kib) / 1024.0  # KiB on Linux
-
-
-#: Runs the analyze command as ITS child and prints, last on stderr, that child's peak RSS
-#: (``wait4``) and wall time (from its start to its end, so the launcher's own start-up is not
-#: counted). Linux carries a process's resident high-water mark across ``exec`` from the address
-#: space it had at ``fork``, so a child forked straight from this (large) benchmark process
-#: would report this process's RSS; forked from the small launcher it reports its own.
+#: Runs a command as ITS child and prints, last on stderr, that child's peak RSS, CPU seconds
+#: (``wait4``) and wall time. Linux carries a process's resident high-water mark across ``exec``
+#: from the address space it had at ``fork``, so a child forked straight from this (large)
+#: benchmark process would report this process's RSS; forked from the small launcher it reports
+#: its own.
 _LAUNCHER = (
     "import os, subprocess, sys, time\n"
     "t0 = time.perf_counter()\n"
     "p = subprocess.Popen(sys.argv[1:])\n"
     "_, status, usage = os.wait4(p.pid, 0)\n"
-    "print(f'maxrss_kib {usage.ru_maxrss} seconds {time.perf_counter() - t0:.6f}', file=sys.stderr)\n"
+    "print(f'maxrss_kib {usage.ru_maxrss} seconds {time.perf_counter() - t0:.6f} '\n"
+    "      f'cpu {usage.ru_utime + usage.ru_stime:.6f}', file=sys.stderr)\n"
     "sys.exit(os.waitstatus_to_exitcode(status))\n"
 )
 
 
-def render(folder: Path, seconds: float, codec: str) -> tuple[Path, Path] | None:
+def grab_loop(video: Path) -> tuple[int, float, float]:
+    """Frames, wall and CPU seconds of a bare ``grab()`` loop (decode only, OpenCV's defaults)."""
+    cap = cv2.VideoCapture(str(video), cv2.CAP_FFMPEG)
+    cpu0, t0 = _cpu_self(), time.perf_counter()
+    n = 0
+    while cap.grab():
+        n += 1
+    wall, cpu = time.perf_counter() - t0, _cpu_self() - cpu0
+    cap.release()
+    return n, wall, cpu
+
+
+def _cpu_self() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def run_command(args: list[str]) -> dict:
+    """Wall and CPU seconds and peak RSS (MiB) of one whole ``blendvision`` process."""
+    cmd = [sys.executable, "-c", _LAUNCHER, sys.executable, "-c",
+           "import sys; from blendvision.cli import main; sys.exit(main())", *args]
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    *_, last = proc.stderr.strip().splitlines() or [""]
+    if proc.returncode != 0 or not last.startswith("maxrss_kib "):
+        raise RuntimeError(f"{' '.join(args[:2])} exited with {proc.returncode}: {proc.stderr.strip()}")
+    fields = last.split()
+    return {"wall_s": float(fields[3]), "cpu_s": float(fields[5]), "rss_mib": int(fields[1]) / 1024.0}
+
+
+def render(folder: Path, seconds: float, codec: str, *, flowing: bool = False) -> tuple[Path, Path] | None:
     """The video of ``codec`` and its window file (None if it cannot be made here)."""
     from blendvision.cli import main
 
+    tag = "flowing_" if flowing else ""
     if codec in SYNTH_CODECS:
-        target = folder / f"{codec}_{seconds:g}"
+        target = folder / f"{tag}{codec}_{seconds:g}"
         if not (target / "drum.avi").exists():
             with contextlib.redirect_stdout(io.StringIO()):
                 code = main(["synth", str(target), "--duration", str(seconds), "--codec", SYNTH_CODECS[codec],
-                             "--frame-size", "720x480", "--fps", "30", "--rpm", "4.6"])
+                             "--frame-size", "720x480", "--fps", "30", "--rpm", "4.6",
+                             *(["--flowing-layer"] if flowing else [])])
             if code != 0:
                 raise RuntimeError(f"synth failed for {codec}")
         return target / "drum.avi", target / "window.json"
@@ -145,52 +125,93 @@ def render(folder: Path, seconds: float, codec: str) -> tuple[Path, Path] | None
 
 
 def bench_video(video: Path, window: Path, out: Path, repeats: int) -> dict:
-    grabs, two, one, rss2, rss1, read2, read1, fixed = [], [], [], [], [], [], [], []
+    """Best-of-``repeats`` grab loop and analyze process on one file."""
+    grabs, runs = [], []
     n = 0
     for _ in range(repeats):
-        fixed.append(run_analyze(video, window, out, 2, stop=FIXED_FRAMES)[0])
-        n, tg = grab_loop(video)
-        grabs.append(tg)
-        read2.append(read_in_process(video, window, 2)[1])
-        read1.append(read_in_process(video, window, 1)[1])
-        t, r = run_analyze(video, window, out, 2)
-        two.append(t)
-        rss2.append(r)
-        t, r = run_analyze(video, window, out, 1)
-        one.append(t)
-        rss1.append(r)
+        n, wall, cpu = grab_loop(video)
+        grabs.append((wall, cpu))
+        shutil.rmtree(out, ignore_errors=True)
+        runs.append(run_command(["analyze", str(video), "--window", str(window), "--out", str(out)]))
     summary = json.loads((out / "summary.json").read_text())
-    g = min(grabs)
-    return {
-        "frames": n, "frames_analysed": summary["frames_analysed"], "pixel_path": summary["reader"]["pixel_path"],
-        "grab_fps": n / g, "analyze2_fps": n / min(two), "analyze1_fps": n / min(one),
-        "ratio2_best": g / min(two), "ratio2_median": statistics.median(a / b for a, b in zip(grabs, two)),
-        "ratio1_best": g / min(one), "ratio1_median": statistics.median(a / b for a, b in zip(grabs, one)),
-        "rss2_mib": max(rss2), "rss1_mib": max(rss1),
-        "reader2_ratio": g / min(read2), "reader1_ratio": g / min(read1),
-        "fixed_s": min(fixed), "ratio2_streaming": g / max(min(two) - min(fixed), 1e-9),
-    }
+    best = min(runs, key=lambda r: r["wall_s"])
+    return {"frames": n, "frames_analysed": summary["frames_analysed"],
+            "garbage": summary["garbage_frames"]["count"],
+            "decoder_log": summary["garbage_frames"]["decoder_errors"]["method"],
+            "grab_wall_s": min(g[0] for g in grabs), "grab_cpu_s": min(g[1] for g in grabs),
+            "analyze_wall_s": best["wall_s"], "analyze_cpu_s": min(r["cpu_s"] for r in runs),
+            "rss_mib": max(r["rss_mib"] for r in runs)}
 
 
-HEAD = ("codec", "video", "frames", "pixel path", "grab fps", "analyze fps, 2 decoders", "2 dec / grab best (median)",
-        "analyze fps, 1 decoder", "1 dec / grab best (median)", "reader in-process / grab (2 / 1 dec)",
-        "peak RSS MiB (2 / 1 dec)", f"fixed cost s ({FIXED_FRAMES}-frame run)", "2 dec / grab, fixed cost excluded")
+def split(short: dict, long: dict) -> dict:
+    """The issue's per-frame rate and fixed cost of a codec from its short and long files."""
+    frames = long["frames"] - short["frames"]
+    grab_per_frame = (long["grab_wall_s"] - short["grab_wall_s"]) / frames
+    analyze_per_frame = (long["analyze_wall_s"] - short["analyze_wall_s"]) / frames
+    fixed = short["analyze_wall_s"] - analyze_per_frame * short["frames"] - (
+        short["grab_wall_s"] - grab_per_frame * short["frames"])
+    return {"per_frame_ratio": grab_per_frame / analyze_per_frame, "fixed_s": fixed,
+            "grab_ms_per_frame": 1e3 * grab_per_frame, "analyze_ms_per_frame": 1e3 * analyze_per_frame}
 
 
-def table_row(r: dict) -> list[str]:
-    return [
-        r["codec"], r["video"], str(r["frames"]), r["pixel_path"], f"{r['grab_fps']:.0f}",
-        f"{r['analyze2_fps']:.0f}", f"{r['ratio2_best']:.2f} ({r['ratio2_median']:.2f})",
-        f"{r['analyze1_fps']:.0f}", f"{r['ratio1_best']:.2f} ({r['ratio1_median']:.2f})",
-        f"{r['reader2_ratio']:.2f} / {r['reader1_ratio']:.2f}", f"{r['rss2_mib']:.0f} / {r['rss1_mib']:.0f}",
-        f"{r['fixed_s']:.2f}", f"{r['ratio2_streaming']:.2f}",
-    ]
+def bench_flow(work: Path, *, reference: bool) -> dict | None:
+    """flow (default and, with ``reference``, every pair) and analyze on a 60 s flowing drum."""
+    made = render(work, 60.0, "xvid", flowing=True)
+    if made is None:
+        return None
+    video, _ = made
+    out = work / "flow_out"
+    result: dict = {"video": "60 s flowing layer, MPEG-4"}
+    runs = [("analyze", ["analyze", str(video), "--auto-window", "--out", str(work / "flow_analyze")]),
+            ("flow", ["flow", str(video), "--out", str(out)])]
+    if reference:
+        runs.append(("flow_all", ["flow", str(video), "--pairs", "all", "--out", str(work / "flow_all")]))
+    for name, args in runs:
+        target = Path(args[args.index("--out") + 1])
+        shutil.rmtree(target, ignore_errors=True)
+        result[name] = run_command(args)
+        if name.startswith("flow"):
+            s = json.loads((target / "summary.json").read_text())
+            result[name].update(rpm=s["rpm"], delta0_px=s["delta0_px"], pairs=s["frames"]["pairs"],
+                                max_surface_speed_px_s=s["max_surface_speed_px_s"])
+    return result
 
 
-def markdown(rows: list[dict], note: str) -> str:
-    lines = [note, "", "| " + " | ".join(HEAD) + " |", "|" + "---|" * len(HEAD)]
-    lines += ["| " + " | ".join(table_row(r)) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
+HEAD = ("codec", "video", "frames", "bare decode s (CPU s)", "analyze s (CPU s)", "whole process analyze / decode",
+        "per-frame rate vs decode", "fixed cost s", "garbage frames", "decoder log", "peak RSS MiB")
+
+
+def table(rows: list[dict]) -> list[str]:
+    lines = ["| " + " | ".join(HEAD) + " |", "|" + "---|" * len(HEAD)]
+    for r in rows:
+        per = f"{r['per_frame_ratio']:.2f}" if "per_frame_ratio" in r else ""
+        fixed = f"{r['fixed_s']:.2f}" if "fixed_s" in r else ""
+        lines.append("| " + " | ".join([
+            CODEC_NAMES.get(r["codec"], r["codec"]), r["video"], str(r["frames"]),
+            f"{r['grab_wall_s']:.2f} ({r['grab_cpu_s']:.2f})", f"{r['analyze_wall_s']:.2f} ({r['analyze_cpu_s']:.2f})",
+            f"{r['grab_wall_s'] / r['analyze_wall_s']:.2f}", per, fixed, str(r["garbage"]), r["decoder_log"],
+            f"{r['rss_mib']:.0f}"]) + " |")
+    return lines
+
+
+def flow_lines(flow: dict | None) -> list[str]:
+    if not flow:
+        return []
+    a, f = flow["analyze"], flow["flow"]
+    lines = ["", f"flow on the {flow['video']} video: {f['wall_s']:.1f} s ({f['cpu_s']:.1f} CPU s, {f['pairs']} pairs), "
+             f"{f['wall_s'] / a['wall_s']:.2f} x analyze's {a['wall_s']:.1f} s on the same file; "
+             f"drum speed {f['rpm']:.3f} rpm, layer {f['delta0_px']:.1f} px"]
+    if "flow_all" in flow:
+        r = flow["flow_all"]
+        lines[-1] += (f"; every pair ({r['pairs']} pairs, {r['wall_s']:.0f} s): {r['rpm']:.3f} rpm "
+                      f"({100 * (f['rpm'] / r['rpm'] - 1):+.2f} %), {r['delta0_px']:.1f} px "
+                      f"({100 * (f['delta0_px'] / r['delta0_px'] - 1):+.1f} %)")
+    return lines
+
+
+def markdown(report: dict) -> str:
+    """The table (and the flow line) of a report written by :func:`main` (``--json``)."""
+    return "\n".join([report["note"], "", *table(report["rows"]), *flow_lines(report.get("flow"))]) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -199,9 +220,11 @@ def main(argv: list[str] | None = None) -> int:
                         help="comma-separated, from ffv1, mjpg, xvid, h264, dv (default all)")
     parser.add_argument("--short-s", type=float, default=60.0)
     parser.add_argument("--long-s", type=float, default=300.0)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--no-flow", action="store_true", help="skip the flow part")
+    parser.add_argument("--no-flow-reference", action="store_true", help="skip flow --pairs all (minutes)")
     parser.add_argument("--keep", metavar="DIR", help="keep (and reuse) the videos in DIR")
-    parser.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    parser.add_argument("--json", metavar="FILE", help="also write the report as JSON")
     parser.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
     args = parser.parse_args(argv)
 
@@ -209,36 +232,45 @@ def main(argv: list[str] | None = None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     load_before = os.getloadavg()
     started = time.strftime("%Y-%m-%d %H:%M", time.gmtime())
-    rows, skipped = [], []
+    rows: list[dict] = []
+    skipped: list[str] = []
+    flow = None
     try:
         for codec in args.codecs.split(","):
+            pair = []
             for seconds in (args.short_s, args.long_s):
-                t0 = time.perf_counter()
                 made = render(work, seconds, codec)
                 if made is None:
                     skipped.append(codec)
                     print(f"{codec}: skipped (encoding it needs Debian's ffmpeg)", file=sys.stderr)
                     break
                 video, window = made
-                print(f"{codec} {seconds:g} s: {video.stat().st_size / 2**20:.0f} MiB, ready in "
-                      f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)
-                row = bench_video(video, window, work / f"{codec}_{seconds:g}_out", args.repeats)
-                rows.append({"codec": codec, "video": f"{seconds:g} s", **row})
-                print(" | ".join(table_row(rows[-1])) + f" | load {os.getloadavg()[0]:.2f}", file=sys.stderr)
+                row = {"codec": codec, "video": f"{seconds:g} s",
+                       **bench_video(video, window, work / f"{codec}_{seconds:g}_out", args.repeats)}
+                rows.append(row)
+                pair.append(row)
+                print(" | ".join(table([row])[-1:]) + f" | load {os.getloadavg()[0]:.2f}", file=sys.stderr)
+            if len(pair) == 2:
+                pair[0].update(split(pair[0], pair[1]))
+        if not args.no_flow:
+            flow = bench_flow(work, reference=not args.no_flow_reference)
     finally:
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)
     load_after = os.getloadavg()
-    note = (f"720x480 drum videos; whole `blendvision analyze` processes (start-up included) against a bare "
-            f"`grab()` loop over the same file in the same run, best of {args.repeats} alternating rounds; "
-            f"OpenCV {cv2.__version__}; {os.cpu_count()} cores; {started}-{time.strftime('%H:%M', time.gmtime())} UTC; "
-            f"load average {load_before[0]:.2f} before, {load_after[0]:.2f} after" + (f"; skipped (no ffmpeg): {', '.join(skipped)}" if skipped else ""))
-    text = markdown(rows, note)
+    note = (f"720x480, 30 fps drum videos; whole `blendvision analyze` processes (start-up included, default "
+            f"settings) against a bare `grab()` loop over the same file in the same run, best of {args.repeats} "
+            f"alternating rounds; per-frame rate and fixed cost from the {args.short_s:g} s and {args.long_s:g} s "
+            f"files of each codec; OpenCV {cv2.__version__}; {os.cpu_count()} cores; {started}-"
+            f"{time.strftime('%H:%M', time.gmtime())} UTC; load average {load_before[0]:.2f} before, "
+            f"{load_after[0]:.2f} after" + (f"; skipped (no ffmpeg): {', '.join(skipped)}" if skipped else ""))
+    report = {"note": note, "rows": rows, "flow": flow}
+    text = markdown(report)
     print(text)
     if args.markdown:
         Path(args.markdown).write_text(text)
     if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
+        Path(args.json).write_text(json.dumps(report, indent=1) + "\n")
     return 0
 
 

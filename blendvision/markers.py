@@ -772,17 +772,29 @@ class WindowBedTracker:
         rows = np.arange(y0 - ry0, y1 - ry0)[:, None]
         return rows >= first[None, :]
 
-    def _raw_first_rows(self, gray: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
+    def _raw_first_rows(self, gray: npt.NDArray[np.uint8], rows: slice = slice(None)) -> npt.NDArray[np.int64]:
+        """Per window column, the first raw bed-side row among ``rows`` of the part above the
+        window's box (the band's end when there is none)."""
         assert self._cut is not None  # (a frame is taken as clear only with a finite level)
-        above = gray[:self._rows, self._cols]
+        start, stop, _ = rows.indices(self._rows)
+        above = gray[start:stop, self._cols]
         side = above > self._cut if self.split.bed_is_bright else above <= self._cut
-        return np.where(side.any(axis=0), np.argmax(side, axis=0), self._rows)
+        return start + np.where(side.any(axis=0), np.argmax(side, axis=0), stop - start)
 
     def _unmoved(self, gray: npt.NDArray[np.uint8]) -> bool:
+        """Whether 90 % of the window's columns moved down by less than half the clearance.
+
+        Only the band from the reference's shallowest row to half the clearance below its
+        deepest is read: a column whose surface rose above the band reads the band's first
+        bed-side row, at most as far down as the whole column's would say it moved (so the
+        test can only fail more often, never pass where the whole columns would fail).
+        """
         assert self._reference is not None
-        moved = (self._raw_first_rows(gray) - self._reference)[self._has]
-        if moved.size == 0:
+        ref = self._reference[self._has]
+        if ref.size == 0:
             return True
+        band = slice(int(ref.min()), int(ref.max()) + (self._clearance + 1) // 2 + 1)
+        moved = self._raw_first_rows(gray, band)[self._has] - ref
         k = int(0.9 * (moved.size - 1))
         return 2 * int(np.partition(moved, k)[k]) < self._clearance
 

@@ -180,3 +180,22 @@ def test_a_bad_pairs_count_exits_2_naming_the_option(frames_dir, tmp_path, capsy
     assert main(["flow", str(frames_dir), "--fps", "30", "--pairs", "0", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--pairs" in err[0] and not (tmp_path / "o").exists()
+
+
+def test_the_fastest_surface_station_is_the_largest_in_magnitude_on_a_clockwise_drum(tmp_path):
+    """The fastest station is the one of largest magnitude whatever the sign of the speeds (on a
+    view where they come out negative, the most negative one, not the slowest; issue 26)."""
+    from blendvision.pipelines.flow import _fastest
+
+    scene = FlowingDrumScene(surface_angle_rad=math.radians(-28.0), omega_rad_s=-0.45, seed=5)
+    folder = tmp_path / "cw"
+    folder.mkdir()
+    for i, g in enumerate(scene.frames(6)):
+        cv2.imwrite(str(folder / f"frame_{i:03d}.png"), g)
+    out = tmp_path / "flow"
+    assert main(["flow", str(folder), "--fps", str(scene.fps), "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    speeds = pd.read_csv(out / "layer.csv")["surface_speed_px_s"].dropna()
+    assert s["direction"] == "cw" and s["max_surface_speed_px_s"] == speeds.iloc[speeds.abs().argmax()]
+    assert_allclose(abs(s["max_surface_speed_px_s"]), scene.surface_speed_px_s, rtol=0.1)
+    assert _fastest(np.array([np.nan, -28.0, -348.0, 12.0])) == -348.0 and np.isnan(_fastest(np.array([np.nan])))

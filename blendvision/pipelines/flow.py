@@ -283,7 +283,7 @@ def measure_flow(source: str | os.PathLike[str], *, options: FlowOptions = FlowO
         "threshold_fraction": o.threshold_fraction,
         "delta0_px": delta0,
         "delta0_radii": delta0 / drum.radius_px,
-        "max_surface_speed_px_s": float(layer["surface_speed_px_s"].max()),
+        "max_surface_speed_px_s": _fastest(layer["surface_speed_px_s"].to_numpy(float)),
         "method": o.method,
         "speed_method": field.method,
         "layer_method": layer_field.method,
@@ -292,6 +292,13 @@ def measure_flow(source: str | os.PathLike[str], *, options: FlowOptions = FlowO
     return FlowMeasurement(source=str(source), surface=surface_df, layer=layer, depth=depth,
                            velocity=velocity_table(layer_field, drum, rigid), summary=FlowSummary(details=details, warnings=tuple(warnings)),
                            drum=drum, line=line, first_frame=first, options=o)
+
+
+def _fastest(speeds: np.ndarray) -> float:
+    """The station speed of largest magnitude, with its sign (a clockwise drum's surface moves at
+    negative speeds: its fastest station is the most negative one); NaN when none was read."""
+    finite = speeds[np.isfinite(speeds)]
+    return float(finite[np.argmax(np.abs(finite))]) if finite.size else float("nan")
 
 
 def _pair_stride(frame_count: int | None, frame_range: Any, o: FlowOptions) -> int:

@@ -85,6 +85,13 @@ def whole_number(text: str) -> int:
     return value
 
 
+def count_or_all(text: str) -> int | str:
+    """A whole number >= 1, or ``all`` (``flow --pairs``)."""
+    if text.strip().lower() == "all":
+        return "all"
+    return whole_number(text)
+
+
 def count(text: str) -> int:
     """A whole number >= 0 (0 meaning none)."""
     value = _int(text)

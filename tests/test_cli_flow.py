@@ -167,6 +167,7 @@ def test_sampled_pairs_give_the_every_pair_drum_speed_and_layer(tmp_path):
         out = tmp_path / f"flow_{pairs}"
         assert main(["flow", str(folder), "--fps", str(scene.fps), "--pairs", pairs, "--out", str(out)]) == 0
         summaries[pairs] = json.loads((out / "summary.json").read_text())
+        summaries[pairs]["elapsed_s"] = json.loads((out / "manifest.json").read_text())["elapsed_s"]
     every, some = summaries["all"], summaries["8"]
     assert every["frames"]["pair_stride"] == 1 and every["frames"]["surface_stride"] == 1
     assert every["frames"]["pairs"] == 40 - every["pair_gap_frames"] and every["frames"]["count"] == 40

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from blendvision import validation
 from blendvision.commands.common import add_overwrite_argument, cli_parameters, output_dir
@@ -36,20 +37,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--transient-s", type=validation.nonnegative_float, default=None, metavar="S",
                         help="seconds of initial transient left out of the quasi-equilibrium surface "
                         "(default: detected)")
-    parser.add_argument("--pairs", type=_pairs, default=None, metavar="N|all",
+    parser.add_argument("--pairs", type=validation.count_or_all, default=None, metavar="N|all",
                         help="frame pairs whose optical flow is computed, spread evenly over the run "
                         "(default 60: the drum speed within 0.5 %% and the layer within 5 %% of every pair's "
                         "result, docs/performance.md); all: every pair (every frame is read for the surface)")
     add_orientation_arguments(parser)
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     add_overwrite_argument(parser)
-
-
-def _pairs(text: str) -> int | str:
-    """``--pairs``: a whole number >= 1, or ``all``."""
-    if text.strip().lower() == "all":
-        return "all"
-    return validation.whole_number(text)
 
 
 def options_from_args(args: argparse.Namespace):
@@ -70,14 +64,16 @@ def run(args: argparse.Namespace) -> int:
 
     options = options_from_args(args)
     od = output_dir(args, args.out, [args.video])  # --out checked, the video hashed, before the work
+    started = time.perf_counter()
     result = measure_flow(args.video, options=options)
+    elapsed = time.perf_counter() - started
     result.save(od, parameters=cli_parameters(args))
     s = result.summary.details
     print(
         f"Drum rim centre ({s['drum']['centre_px'][0]:.1f}, {s['drum']['centre_px'][1]:.1f}) px, radius "
         f"{s['drum']['radius_px']:.1f} px; surface at {s['surface']['angle_deg']:.2f} deg; drum speed "
         f"{s['rpm']:.3f} rpm ({s['direction']}) from {s['frames']['pairs']} frame pairs (one in "
-        f"{s['frames']['pair_stride']}; {s['elapsed_s']:.1f} s); flowing layer "
+        f"{s['frames']['pair_stride']}; {elapsed:.1f} s); flowing layer "
         f"{s['delta0_px']:.1f} px ({s['delta0_radii']:.3f} R) thick at the middle of the surface. "
         f"Results in {args.out}.",
         file=sys.stdout,

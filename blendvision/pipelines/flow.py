@@ -12,7 +12,6 @@ import itertools
 import logging
 import math
 import os
-import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -185,7 +184,6 @@ def measure_flow(source: str | os.PathLike[str], *, options: FlowOptions = FlowO
     o = options
     frame_range = FrameRange(start_frame=o.start_frame, stop_frame=o.stop_frame, step=o.step)
     orientation = Orientation(flip=o.flip, rotate_deg=o.rotate_deg)  # type: ignore[arg-type]
-    started = time.perf_counter()
     with FrameSource(source, fps=o.fps, orientation=orientation, frame_range=frame_range) as frames_in:
         frames = iter(progress(frames_in, total=frames_in.frame_count, label="flow"))
         stride = _pair_stride(frames_in.frame_count, frames_in.frame_range, o)
@@ -265,7 +263,6 @@ def measure_flow(source: str | os.PathLike[str], *, options: FlowOptions = FlowO
         "frames": {"first": int(surface_df["frame"].iloc[0]), "last": int(surface_df["frame"].iloc[-1]),
                    "count": len(surface_df), "pairs": field.pairs, "pair_stride": stride,
                    "pairs_requested": o.pairs, "surface_stride": surface_stride},
-        "elapsed_s": round(time.perf_counter() - started, 3),
         "drum": drum.to_json(),
         "surface": line.to_json(),
         "omega_rad_s": rigid.omega_rad_s,

@@ -70,6 +70,10 @@ COMPARE_TOLERANCES = {
     "decay_rate": 0.25,
 }
 
+#: ``compare --simulate``: a simulation it runs lasts the measured record plus this, s (in whole
+#: seconds), so that the alignment's shift of the simulated clock leaves the record covered.
+COMPARE_SIMULATION_MARGIN_S = 10.0
+
 #: Two statements of one drum's speed agree when they differ by at most this fraction. A speed
 #: given to one decimal, as chapter 3's 4.6 rpm, is uncertain by up to 0.05 / 4.6 = 1.1 %; 2 %
 #: leaves that rounding twice over. ``compare`` warns of a larger mismatch between the measured

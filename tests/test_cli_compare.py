@@ -228,10 +228,42 @@ def test_simulate_option_runs_the_model_for_each_measured_run(tmp_path, capsys):
     (pair,) = doc["pairs"]
     assert pair["simulated"]["model"] == "parabolic"
     assert "--preset oil-0.15" in pair["simulated"]["source"] and "--rpm 5.0" in pair["simulated"]["source"]
+    assert "--direct-tracers 300" in pair["simulated"]["source"]
     series = pd.read_csv(out / "simulated_0_oil-0.15_parabolic_series.csv")
     summary = json.loads((out / "simulated_0_oil-0.15_parabolic_summary.json").read_text())
     assert summary["preset"] == "oil-0.15" and summary["parameters"]["rpm"] == pytest.approx(5.0)
+    assert summary["transport"] == "direct" and summary["direct_transport"]["n_tracers"] == 300
     assert series["time_s"].iloc[-1] >= 40.0
+
+
+@pytest.mark.slow
+def test_simulate_option_and_a_simulate_folder_are_one_prediction(tmp_path, capsys):
+    """``compare --simulate`` runs what ``simulate`` runs by default (issue 29): the same series,
+    summary, verdict, cycle and blend time and printed table as ``simulate`` at the measured speed
+    for the measured record plus 10 s, then ``compare --simulated``; each run keeps its own label."""
+    meas = write_measured(tmp_path / "run-a", duration_s=40.0)  # 5.0 rpm in its summary
+    route = tmp_path / "route"
+    assert main(["compare", "--measured", str(meas), "--simulate", "parabolic", "--presets", "oil-0.15",
+                 "--out", str(route), "--dpi", "40"]) == 0
+    printed = capsys.readouterr().out
+    sim, folders = tmp_path / "sim", tmp_path / "folders"
+    assert main(["simulate", "--model", "parabolic", "--preset", "oil-0.15", "--rpm", "5.0", "--duration", "50",
+                 "--out", str(sim)]) == 0
+    capsys.readouterr()
+    assert main(["compare", "--measured", str(meas), "--simulated", str(sim), "--out", str(folders),
+                 "--dpi", "40"]) == 0
+    assert capsys.readouterr().out == printed
+    pd.testing.assert_frame_equal(pd.read_csv(route / "simulated_0_oil-0.15_parabolic_series.csv"),
+                                  pd.read_csv(sim / "series.csv"))
+    made = json.loads((route / "simulated_0_oil-0.15_parabolic_summary.json").read_text())
+    assert made == json.loads((sim / "summary.json").read_text()) and made["transport"] == "direct"
+    (a,), (b,) = check_report(route)["pairs"], check_report(folders)["pairs"]
+    for key in ("verdict", "cycle_time", "blend_time", "mixed_level", "peak_widths", "alignment"):
+        assert a[key] == b[key], key
+    assert "blendvision simulate --model parabolic --preset oil-0.15 --duration 50 --rpm 5.0" in a["simulated"]["source"]
+    for pair in (a, b):
+        assert (pair["simulated"]["label"], pair["measured"]["label"]) == ("oil-0.15", "run-a")
+    assert printed.startswith("oil-0.15 (parabolic) vs measured run-a:")
 
 
 def test_simulate_option_errors(tmp_path, capsys):
@@ -379,7 +411,7 @@ def test_the_library_call_refuses_nan_rows_of_an_analysis_result_too(tmp_path):
     class Result:  # what compare_runs reads of an Analysis: table and summary
         table: pd.DataFrame
         summary: object
-        source: str = "in memory"
+        source: str = "videos/in memory.avi"
 
     from blendvision.results import Summary
 
@@ -389,3 +421,4 @@ def test_the_library_call_refuses_nan_rows_of_an_analysis_result_too(tmp_path):
         bv.compare_runs([run], [str(sim)])
     c = bv.compare_runs([run], [str(sim)], options=bv.CompareRunsOptions(drop_invalid_rows=True))
     assert any("2 row(s)" in w and "dropped" in w for w in c.summary.pairs[0]["warnings"])
+    assert c.summary.pairs[0]["measured"]["label"] == "in memory.avi"  # labelled by its own video's name

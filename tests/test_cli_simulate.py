@@ -237,3 +237,13 @@ def test_the_library_takes_the_seed_drum_speed_and_refuses_an_operation_against_
     preset = get_preset("oil-0.15")
     with pytest.raises(ValueError, match=r"the operation's rpm 4\.6 conflicts .* 9\.2 rpm"):
         simulate(preset.drum, Operation.from_rpm(4.6), preset.material, options=options)
+
+
+def test_the_flags_default_to_simulate_options_own_defaults():
+    """``simulate`` without options runs ``SimulateOptions()``, the defaults ``compare --simulate`` runs too."""
+    from blendvision.cli import build_parser
+    from blendvision.commands.simulate import options_from_args
+    from model.simulation import SimulateOptions
+
+    args = build_parser(only="simulate").parse_args(["simulate", "--out", "out"])
+    assert options_from_args(args) == SimulateOptions()

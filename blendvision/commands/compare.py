@@ -16,7 +16,7 @@ import argparse
 from blendvision import validation
 from blendvision.commands.common import add_overwrite_argument, cli_parameters, output_dir
 from blendvision.defaults import BLEND_FRACTION as DEFAULT_BLEND_FRACTION
-from blendvision.defaults import COMPARE_TOLERANCES
+from blendvision.defaults import COMPARE_SIMULATION_MARGIN_S, COMPARE_TOLERANCES
 
 HELP = "compare measured and simulated runs: alignment, chapter-4 metrics, HTML report"
 EXAMPLE = "blendvision compare --measured drum_analysis --simulate parabolic --presets oil-0.15 --out cmp"
@@ -28,13 +28,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--simulated", nargs="+", default=[], metavar="DIR",
                         help="simulate output folders (series.csv [+ summary.json])")
     parser.add_argument("--simulate", nargs="+", choices=("parabolic", "characteristics"), metavar="MODEL",
-                        help="instead of --simulated: run `blendvision simulate` with each MODEL "
-                             "(parabolic, characteristics) for every measured run, from the preset named "
-                             "by --presets (default the measured labels) at the measured drum speed")
+                        help="instead of --simulated: run what `blendvision simulate --model MODEL --preset NAME` "
+                             "runs by default (parabolic, characteristics) for every measured run, from the preset "
+                             "named by --presets (default the measured labels), at the measured drum speed (else "
+                             f"the preset's), for the measured record plus {COMPARE_SIMULATION_MARGIN_S:g} s; each "
+                             "simulated run is labelled by its preset and the pair's source gives the simulate command")
     parser.add_argument("--presets", nargs="+", metavar="NAME",
                         help="with --simulate: the material preset of each measured run, in order")
     parser.add_argument("--simulate-tracers", type=validation.whole_number, metavar="N",
-                        help="with --simulate: tracers per simulation (default simulate's)")
+                        help="with --simulate: marker tracers of each simulation's direct transport "
+                             "(simulate's --direct-tracers; default simulate's)")
     parser.add_argument("--out", required=True, metavar="DIR", help="report folder")
     add_overwrite_argument(parser)
     parser.add_argument("--labels", nargs="+", metavar="LABEL",

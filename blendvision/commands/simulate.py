@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import fields
 
 from blendvision import defaults, validation
 from blendvision.commands.common import add_overwrite_argument, cli_parameters, output_dir
@@ -27,11 +28,12 @@ EXAMPLE = "blendvision simulate --preset oil-0.15 --n-tracers 500 --out oil_sim"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from model import avalanche, regime, regime_map, transport
     from model.params import PRESETS  # numpy: only when this command is run
-    from model.simulation import DEFAULT_DIRECT_TRACERS
-    from model.transport import DEFAULT_DIFFUSION_COEFFICIENT
+    from model.simulation import SimulateOptions
 
-    parser.add_argument("--model", choices=("parabolic", "characteristics"), default="parabolic",
-                        help="flow model of the layer (default parabolic)")
+    # the defaults are SimulateOptions' own (one home: `compare --simulate` runs the same options)
+    default = {f.name: f.default for f in fields(SimulateOptions)}
+    parser.add_argument("--model", choices=("parabolic", "characteristics"), default=default["flow_model"],
+                        help=f"flow model of the layer (default {default['flow_model']})")
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None,
                         help="experiment of chapter 3 to start from (default oil-0.15 unless the drum, "
                         "speed and material are all given as options)")
@@ -50,16 +52,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     over.add_argument("--bulk-density-kg-m3", type=validation.positive_float, metavar="RHO", help="bulk density (kg/m^3)")
     over.add_argument("--wall-friction-deg", type=validation.nonnegative_float, metavar="DEG", help="wall friction angle (deg; default: the friction angle phi)")
     tra = parser.add_argument_group("direct transport (model.transport; experimental)")
-    tra.add_argument("--transport", choices=("recycle", "direct", "both"), default="direct",
+    tra.add_argument("--transport", choices=("recycle", "direct", "both"), default=default["transport"],
                      help="direct (default; experimental): marker tracers advected and diffused for the whole "
                      "run and counted in the window; recycle: eq. 2-88, the dissertation's construction; both: "
                      "direct, with the recycle reported beside it (see docs/model-transport.md)")
-    tra.add_argument("--diffusion-coefficient", type=validation.nonnegative_float, default=DEFAULT_DIFFUSION_COEFFICIENT, metavar="F",
-                     help=f"f in D = f * shear rate * d^2 (default {DEFAULT_DIFFUSION_COEFFICIENT:g}: "
+    tra.add_argument("--diffusion-coefficient", type=validation.nonnegative_float,
+                     default=default["diffusion_coefficient"], metavar="F",
+                     help=f"f in D = f * shear rate * d^2 (default {default['diffusion_coefficient']:g}: "
                      "Utter & Behringer 2004; see docs/model-transport.md)")
-    tra.add_argument("--direct-tracers", type=validation.whole_number, default=DEFAULT_DIRECT_TRACERS, metavar="N",
-                     help=f"marker tracers of the direct transport for strip/corner (default {DEFAULT_DIRECT_TRACERS})")
-    tra.add_argument("--walk-dt", type=validation.positive_float, default=None, metavar="S",
+    tra.add_argument("--direct-tracers", type=validation.whole_number, default=default["direct_tracers"], metavar="N",
+                     help=f"marker tracers of the direct transport for strip/corner (default {default['direct_tracers']})")
+    tra.add_argument("--walk-dt", type=validation.positive_float, default=default["walk_dt_s"], metavar="S",
                      help="time step of the layer random walk (s; default: the step that resolves the layer, "
                      f"{transport.WALK_STEPS_PER_PASS} steps per passage and a diffusive step of "
                      f"{100 * transport.WALK_STEP_OF_LAYER:g} %% of its depth); the advection along the streamlines is exact")
@@ -75,11 +78,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     tra.add_argument("--start-s", type=validation.nonnegative_float, metavar="S",
                      help="clock time of the seeded tracers (default: time_s of seed.json beside --tracers FILE)")
     reg = parser.add_argument_group("regime (model.regime, model.avalanche; docs/model-regime.md)")
-    reg.add_argument("--regime", choices=regime.REGIME_CHOICES, default="auto",
+    reg.add_argument("--regime", choices=regime.REGIME_CHOICES, default=default["regime"],
                      help="auto: rolling or avalanching by the criterion of model.regime (default); rolling: "
                      "continuous layer; avalanching: rigid turns and discrete avalanches (with --transport "
                      "direct|both; the recycle has no avalanche mechanism)")
-    reg.add_argument("--avalanche-mixing", choices=avalanche.MIXING_CHOICES, default=avalanche.DEFAULT_MIXING,
+    reg.add_argument("--avalanche-mixing", choices=avalanche.MIXING_CHOICES, default=default["avalanche_mixing"],
                      help="inside an avalanche's wedge: plug (default: the slab slides intact, plus shear-induced "
                      "diffusion, as chapter 4 describes the cohesive cascades) or wedge (Metcalfe et al.'s mixed "
                      "wedge, the grains spread over the deposit by a shear through its depth: the other limit)")
@@ -101,40 +104,42 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      help="walk steps per drum revolution in the rolling --regime-map cells (default: the "
                      "step that resolves each cell's layer, as --walk-dt's)")
     trc = parser.add_argument_group("tracers")
-    trc.add_argument("--tracers", default=None, metavar="strip|corner|FILE",
+    trc.add_argument("--tracers", default=default["tracers"], metavar="strip|corner|FILE",
                      help="placement: the vertical strip of eq. 2-84 (a unit impulse; the recycle's default), the "
                      "corner rectangle of 5 %% of the bed (the direct transport's default: the experiment's "
                      "markers, chapter 3), or a CSV with x_m, y_m, weight (e.g. `seed`'s tracers.csv: run at the "
                      "seeded video's drum speed, and in the direct transport on its clock, from the seed.json "
                      "beside it)")
-    trc.add_argument("--n-tracers", type=validation.whole_number, default=2000, metavar="N",
-                     help="tracers for strip/corner (default 2000)")
-    trc.add_argument("--seed", type=validation.seed, default=0, help="random seed of the corner placement (default 0)")
-    trc.add_argument("--paths", type=validation.count, default=12, metavar="K",
-                     help="tracer paths drawn in bed.png (default 12)")
+    trc.add_argument("--n-tracers", type=validation.whole_number, default=default["n_tracers"], metavar="N",
+                     help=f"tracers for strip/corner (default {default['n_tracers']})")
+    trc.add_argument("--seed", type=validation.seed, default=default["seed"],
+                     help=f"random seed of the corner placement (default {default['seed']})")
+    trc.add_argument("--paths", type=validation.count, default=default["paths"], metavar="K",
+                     help=f"tracer paths drawn in bed.png (default {default['paths']})")
     num = parser.add_argument_group("numerics")
-    num.add_argument("--dt", type=validation.positive_float, default=0.01, metavar="S",
-                     help="advection time step (s, default 0.01)")
-    num.add_argument("--layer-rule", choices=("sum", "max", "sokolovskii", "kinematic"), default="sum",
+    num.add_argument("--dt", type=validation.positive_float, default=default["dt_s"], metavar="S",
+                     help=f"advection time step (s, default {default['dt_s']:g})")
+    num.add_argument("--layer-rule", choices=("sum", "max", "sokolovskii", "kinematic"), default=default["layer_rule"],
                      help="parabolic model: how delta0 combines Sokolovskii's failure depth (eq. 2-2) and the "
-                     "kinematic (rolling-regime) layer (default sum; see README Methods)")
+                     f"kinematic (rolling-regime) layer (default {default['layer_rule']}; see README Methods)")
     num.add_argument("--tip-scaling", action="store_true",
                      help="parabolic model: slow the layer tips by the scaling factor of eq. 2-9 with the "
                      "length scale of one --dt step, as the dissertation did (off by default: a(delta) is "
                      "finite at the tips, and the factor makes results depend on --dt)")
-    num.add_argument("--duration", type=validation.positive_float, default=120.0, metavar="S",
-                     help="length of the simulated series (s, default 120)")
-    num.add_argument("--series-dt", type=validation.positive_float, default=defaults.SERIES_DT_S, metavar="S",
+    num.add_argument("--duration", type=validation.positive_float, default=default["duration_s"], metavar="S",
+                     help=f"length of the simulated series (s, default {default['duration_s']:g})")
+    num.add_argument("--series-dt", type=validation.positive_float, default=default["series_dt_s"], metavar="S",
                      help="sampling of E(t) and the series (s, default 1/30: the camcorder's rate)")
-    num.add_argument("--smoothing-s", type=validation.nonnegative_float, default=0.1, metavar="S",
-                     help="Gaussian smoothing of E(t), standard deviation (s, default 0.1; 0 = none)")
-    num.add_argument("--marker-fraction", type=validation.fraction, default=defaults.MARKER_FRACTION, metavar="P",
-                     help=f"marker fraction p (default {defaults.MARKER_FRACTION:g})")
+    num.add_argument("--smoothing-s", type=validation.nonnegative_float, default=default["smoothing_s"], metavar="S",
+                     help=f"Gaussian smoothing of E(t), standard deviation (s, default {default['smoothing_s']:g}; "
+                     "0 = none)")
+    num.add_argument("--marker-fraction", type=validation.fraction, default=default["marker_fraction"], metavar="P",
+                     help=f"marker fraction p (default {default['marker_fraction']:g})")
     hw = num.add_mutually_exclusive_group()
     hw.add_argument("--half-window", type=validation.whole_number, metavar="N", help="samples either side in the running variance")
     hw.add_argument("--half-window-s", type=validation.positive_float, metavar="S",
                     help=f"half window in seconds (default {defaults.HALF_WINDOW_S:g}, as the experiment)")
-    num.add_argument("--direct-count", type=validation.count, default=0, metavar="N",
+    num.add_argument("--direct-count", type=validation.count, default=default["direct_count"], metavar="N",
                      help="cross-check: also advect N tracers of a marker sector released at the finish "
                      "line for --duration and count them in a window on the line (default 0 = off)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")

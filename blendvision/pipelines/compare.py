@@ -56,7 +56,8 @@ class CompareRunsOptions:
 
     Parameters
     ----------
-    labels, simulated_labels : labels of the runs in order (default: summary ``label``, else the folder name).
+    labels, simulated_labels : labels of the runs in order (default: summary ``label``, else a simulation's
+        ``preset``, else the folder's name, or an Analysis's video's).
     pair : "auto", "label" or "order".
     align : "auto", "xcorr", "first-peak" or "none" (None = auto: the shared clock for a simulation
         seeded from the video, i.e. whose summary states ``seeded_start_s``, else first-peak; xcorr is
@@ -70,9 +71,11 @@ class CompareRunsOptions:
     min_peak_separation_s : minimum spacing of concentration peaks, s.
     rpm : drum speed for the revolutions axis (default from the summaries).
     dpi : figure resolution.
-    simulate_models : instead of simulated runs: simulate every measured run with these models.
+    simulate_models : instead of simulated runs: simulate every measured run with these models, as
+        ``simulate`` does by default (:func:`simulate_runs`).
     presets : with simulate_models, the preset of each measured run (default its label).
-    simulate_tracers : with simulate_models, tracers per simulation.
+    simulate_tracers : with simulate_models, the marker tracers of each simulation's direct transport
+        (``simulate --direct-tracers``; default simulate's).
     format : the report, "html" (report.html, self-contained, default) or "pdf" (report.pdf, matplotlib).
     drop_invalid_rows : leave out rows of a measured concentration.csv whose time_s or concentration is
         missing or not a number (default: refuse the file); the report says how many and where.
@@ -282,10 +285,12 @@ def _as_run(item: Any, *, kind: str, label: str | None, rpm: float | None, index
         raise TypeError(f"{kind} run {index}: expected a folder, a Run, or an "
                         f"{'Analysis' if kind == 'measured' else 'Simulation'}, got {type(item).__name__}")
     doc = summary.to_dict()
-    source = str(getattr(item, "source", None) or getattr(item, "label", None) or f"{kind} run {index}")
+    own = getattr(item, "source", None) or getattr(item, "label", None)  # an Analysis's video, a Simulation's preset
+    source = str(own or f"{kind} run {index}")
     table, notes = valid_rows(table, source=f"{source} ({kind} table)", drop_invalid=drop_invalid and kind == "measured")
     quality = getattr(item, "quality", None) if kind == "measured" else None
-    return _run(table, doc, kind=kind, source=source, default_label=f"{kind}_{index}", label=label, rpm=rpm,
+    name = Path(str(own)).name if own else f"{kind}_{index}"  # its own name, as a folder's is the folder's
+    return _run(table, doc, kind=kind, source=source, default_label=name, label=label, rpm=rpm,
                 quality=quality if isinstance(quality, pd.DataFrame) else None, notes=notes), doc
 
 
@@ -339,8 +344,16 @@ def simulate_runs(measured: list[tuple[Run, dict]], options: CompareRunsOptions
                   ) -> tuple[list[tuple[Run, dict]], list[tuple[Run, Run]], list[MadeSimulation]]:
     """Simulate every measured run with every model of ``options.simulate_models`` (the library call).
 
-    The preset is ``options.presets[k]`` or the measured label, at the measured drum speed,
-    for the measured duration plus 10 s.
+    Each simulation is what ``blendvision simulate --model MODEL --preset NAME`` runs by default
+    (:func:`model.simulation.simulate_preset` with :class:`~model.simulation.SimulateOptions`' own
+    defaults: the direct transport, its seed), except where a comparison needs another value: the
+    preset is ``options.presets[k]`` or the measured label; the drum speed is the measured run's
+    (``--rpm``, else its summary's ``rpm``), and only when neither states one the preset's
+    (``simulate``'s default); the duration covers the measured record plus
+    :data:`blendvision.defaults.COMPARE_SIMULATION_MARGIN_S`, in whole seconds (``simulate``'s
+    default is 120 s); ``options.simulate_tracers`` sets the direct transport's marker tracers.
+    The equivalent ``simulate`` command is the run's ``source``. A simulated run is labelled by
+    its own name, the preset (its model beside it), never by the measured run's.
     """
     from model.params import PRESETS
     from model.simulation import SimulateOptions, simulate_preset
@@ -352,24 +365,22 @@ def simulate_runs(measured: list[tuple[Run, dict]], options: CompareRunsOptions
         if name not in PRESETS:
             raise ValueError(f"measured run {run.source}: {name!r} is not a preset "
                              f"({', '.join(sorted(PRESETS))}); give --presets")
-        duration = math.ceil(run.duration_s + 10.0)
+        duration = math.ceil(run.duration_s + defaults.COMPARE_SIMULATION_MARGIN_S)
         for model in options.simulate_models:
             folder = f"simulated_{k}_{name}_{model}"
-            # the recycle (eq. 2-88), explicitly: the direct transport is experimental (issue 11)
-            how = ["--model", model, "--preset", name, "--duration", str(duration), "--transport", "recycle"]
-            sim_options = SimulateOptions(flow_model=model, duration_s=float(duration),  # type: ignore[arg-type]
-                                          transport="recycle")
+            how = ["--model", model, "--preset", name, "--duration", str(duration)]
+            changed: dict[str, Any] = {"flow_model": model, "duration_s": float(duration)}
             if run.rpm is not None:
                 how += ["--rpm", repr(run.rpm)]
             if options.simulate_tracers is not None:
-                how += ["--n-tracers", str(options.simulate_tracers)]
-                sim_options = replace(sim_options, n_tracers=options.simulate_tracers)
+                how += ["--direct-tracers", str(options.simulate_tracers)]
+                changed["direct_tracers"] = options.simulate_tracers
             log.info("simulating %s with the %s model for %s", name, model, run.source)
-            sim = simulate_preset(name, options=sim_options, rpm=run.rpm)
+            sim = simulate_preset(name, options=SimulateOptions(**changed), rpm=run.rpm)
             doc = sim.summary.to_dict()
             sim_run = _run(sim.series, doc, kind="simulated",
-                           source=f"{folder} (blendvision simulate {' '.join(how)})", default_label=folder,
-                           label=run.label, rpm=options.rpm)
+                           source=f"{folder} (blendvision simulate {' '.join(how)})", default_label=name,
+                           label=None, rpm=options.rpm)
             loaded.append((sim_run, doc))
             pairs.append((run, sim_run))
             made.append(MadeSimulation(folder, sim.series, doc))

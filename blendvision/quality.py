@@ -24,6 +24,7 @@ histogram for one frame or two, where the drum's own motion changes it gradually
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING
 
@@ -345,6 +346,20 @@ def timestamp_gaps(time_s: npt.ArrayLike, *, gap_factor: float = DEFAULT_GAP_FAC
     return gaps
 
 
+#: The abrupt-change limit grows with the number of frames tested: at least ``z_limit`` and
+#: this factor times sqrt(2 ln n), the order of the largest of n normal deviates. The histogram
+#: change's robust z has heavier tails than a normal one (the largest over the 9000 frames of a
+#: clean 5-minute MPEG-4 drum video: 5.47, against 4.3 expected of normal deviates), so 1.5 of
+#: it: 5.1 for 300 frames, 5.8 for 1800, 6.4 for 9000; garbage from bit flips in MJPEG scans
+#: reads z 7.9-20 (tests/test_integrity_values.py's drum), above it up to 10^5 frames.
+ABRUPT_TAIL_FACTOR = 1.5
+
+
+def abrupt_z_limit(z_limit: float, frames: int) -> float:
+    """The abrupt-change limit for ``frames`` frames tested (:data:`ABRUPT_TAIL_FACTOR`)."""
+    return max(float(z_limit), ABRUPT_TAIL_FACTOR * math.sqrt(2.0 * math.log(max(frames, 2))))
+
+
 #: Fewest frames of a group (key frames, or the others) whose own median and spread score it.
 MIN_GROUP_FRAMES = 10
 
@@ -374,7 +389,8 @@ def flag_frames(
     ``histogram_change``: :func:`abrupt_change` of the ``histograms`` (one row per table
     row, :meth:`QualityRecorder.histograms`; NaN when not given), ``histogram_change_z`` its
     robust z (scale at least :data:`MIN_HISTOGRAM_SCALE`), ``abrupt``: that z above
-    ``z_limit``; ``flagged``: any of them.
+    :func:`abrupt_z_limit` (``z_limit``, raised with the number of frames tested); ``flagged``:
+    any of them.
 
     ``key_frames`` (one flag per row, for an inter-frame stream): key frames are compared with
     their future only (:func:`abrupt_change`) and like with like: their z is taken against the
@@ -405,7 +421,8 @@ def flag_frames(
                                key_frames=key_frames)
     out["histogram_change"] = change
     out["histogram_change_z"] = _grouped_z(change, key_frames)
-    out["abrupt"] = np.nan_to_num(out["histogram_change_z"].to_numpy(), nan=0.0) > z_limit
+    zs = out["histogram_change_z"].to_numpy()
+    out["abrupt"] = np.nan_to_num(zs, nan=0.0) > abrupt_z_limit(z_limit, int(np.isfinite(zs).sum()))
     out["flagged"] = out["blurred"] | out["brightness_off"] | out["time_gap"] | out["abrupt"]
     return out
 
@@ -434,6 +451,8 @@ def quality_summary(
             "brightness_off": _listed(flagged, "brightness_off"),
             "timestamp_gaps": _listed(flagged, "time_gap"),
             "abrupt": _listed(flagged, "abrupt"),
+            "abrupt_z_limit": abrupt_z_limit(
+                z_limit, int(np.isfinite(flagged["histogram_change_z"].to_numpy(float)).sum())),
             "sharpness_median": float(flagged["sharpness"].median()) if len(flagged) else None,
             "brightness_median": float(flagged["brightness"].median()) if len(flagged) else None,
             "measures": "sharpness = variance of the Laplacian over the window; brightness = "

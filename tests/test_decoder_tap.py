@@ -175,3 +175,24 @@ def test_a_child_that_outlives_the_tap_neither_hangs_it_nor_loses_its_lines(capf
     time.sleep(0.2)
     err = capfd.readouterr().err
     assert "before the end\n" in err and "a line of the child" in err
+
+
+def test_the_abrupt_limit_grows_with_the_frames_tested_and_still_flags_garbage():
+    """A fixed z over more frames finds more tail events of clean video; the limit grows like the
+    largest of n normal deviates, and garbage as strong as the MJPEG bit flips' (z 7.9) is flagged
+    up to 10^5 frames."""
+    assert q.abrupt_z_limit(5.0, 300) < 5.2 < q.abrupt_z_limit(5.0, 1800) < 6.0 < q.abrupt_z_limit(5.0, 9000) < 6.5
+    assert q.abrupt_z_limit(5.0, 10**5) < 7.85
+    assert q.abrupt_z_limit(5.0, 10) == 5.0 and q.abrupt_z_limit(8.0, 9000) == 8.0
+    rng = np.random.default_rng(14)
+    n = 9000
+    table = pd.DataFrame({"frame": np.arange(n), "time_s": np.arange(n) / 30.0, "sharpness": 100.0,
+                          "brightness": 200.0})
+    hist = np.zeros((n, 2 * q.HISTOGRAM_BINS))
+    hist[:, 2] = 0.05
+    share = 0.5 + rng.normal(0, 0.004, n)
+    hist[:, q.HISTOGRAM_BINS + 25], hist[:, q.HISTOGRAM_BINS + 26] = 0.95 * share, 0.95 * (1 - share)
+    hist[4000, q.HISTOGRAM_BINS + 25] -= 0.08
+    hist[4000, q.HISTOGRAM_BINS + 14] += 0.08  # garbage: a class the scene does not have
+    flagged = q.flag_frames(table, histograms=hist)
+    assert flagged.loc[flagged["abrupt"], "frame"].tolist() == [4000]

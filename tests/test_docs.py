@@ -166,3 +166,24 @@ def test_the_grain_mask_table_is_what_the_script_gives():
     text = (ROOT / "docs" / "real-footage.md").read_text()
     block = text[text.index(tool.START) + len(tool.START):text.index(tool.END)].strip()
     assert block == tool.table(), "run tools/grain_mask_table.py --write"
+
+
+def test_the_throughput_table_is_the_benchmarks_committed_run():
+    """docs/performance.md's analyze/flow throughput table is benchmarks/analyze_throughput.py's
+    table of its committed run (benchmarks/results/analyze_throughput.json): a figure cannot be
+    edited by hand or drift from what the script wrote. (The run itself takes minutes and its
+    times depend on the machine, so the test does not repeat it.)"""
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("analyze_throughput", ROOT / "benchmarks" / "analyze_throughput.py")
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    report = json.loads((ROOT / "benchmarks" / "results" / "analyze_throughput.json").read_text())
+    text = (ROOT / "docs" / "performance.md").read_text()
+    start, end = "<!-- analyze_throughput: begin -->", "<!-- analyze_throughput: end -->"
+    block = text[text.index(start) + len(start):text.index(end)].strip()
+    assert block == bench.markdown(report).strip(), (
+        "run python benchmarks/analyze_throughput.py --json benchmarks/results/analyze_throughput.json "
+        "and paste its table into docs/performance.md")

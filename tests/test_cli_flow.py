@@ -53,7 +53,7 @@ def test_flow_with_rim_points_and_frame_range(frames_dir, tmp_path):
                  "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["drum"]["method"] == "points" and s["frames"] == {"first": 1, "last": 4, "count": 4, "pairs": 3,
-                                                           "pair_stride": 1, "pairs_requested": 60,
+                                                           "pair_stride": 1, "pairs_requested": 200,
                                                            "surface_stride": 3}
     assert_allclose(s["omega_rad_s"], SCENE.omega_rad_s, rtol=0.03)
 

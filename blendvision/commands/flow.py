@@ -39,8 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default: detected)")
     parser.add_argument("--pairs", type=validation.count_or_all, default=None, metavar="N|all",
                         help="frame pairs whose optical flow is computed, spread evenly over the run "
-                        "(default 60: the drum speed within 0.5 %% and the layer within 5 %% of every pair's "
-                        "result, docs/performance.md); all: every pair (every frame is read for the surface)")
+                        "(default 200: on the benchmark's 60 s drum the drum speed within 0.1 %% and the layer the same "
+                        "as every pair's, docs/real-footage.md); all: every pair and every frame's surface")
     add_orientation_arguments(parser)
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     add_overwrite_argument(parser)

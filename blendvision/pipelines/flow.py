@@ -35,10 +35,12 @@ log = logging.getLogger(__name__)
 #: Grid spacing of velocity.csv and of the figure's arrows, pixels.
 GRID_PX = 8
 #: Frame pairs ``flow`` computes by default, spread evenly over the run (FlowOptions.pairs).
-#: Chosen from the convergence measured on the synthetic flowing drums and the benchmark's
-#: 60 s videos (docs/performance.md): with 60 pairs the drum speed is within 0.5 % and the
-#: layer thickness within 5 % of the every-pair result, at about a thirtieth of its time.
-DEFAULT_PAIRS = 60
+#: The drum speed converges on few pairs, the layer thickness on many: its threshold on the
+#: departure from rigid rotation reads the mean field's noise as flow, so too few pairs thicken
+#: it. On the benchmark's 60 s flowing drum (1799 pairs: 4.598 rpm, 31.0 px) 60 pairs read
+#: +0.17 % and 38 px (+23 %), 200 pairs +0.08 % and 31 px (the same); on the 20 s one (599
+#: pairs: 40 px) 60 pairs read 39 px. 200 pairs, at a ninth of the every-pair time there.
+DEFAULT_PAIRS = 200
 #: Frames per second of video whose free surface is found (with FlowOptions.pairs set): every
 #: frame of a pair, and others at this rate (every 3rd frame at 30 fps). Ten a second resolve
 #: an avalanching surface's sawtooth (one slump per 1-2 s in the cohesive drums seen) and give

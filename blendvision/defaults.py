@@ -82,7 +82,7 @@ COMPARE_SIMULATION_MARGIN_S = 10.0
 RPM_TOLERANCE = 0.02
 
 #: Version of the summary.json schema shared by every command (docs/formats.md).
-SUMMARY_SCHEMA_VERSION = "1.0"
+SUMMARY_SCHEMA_VERSION = "1.1"
 
 #: Parallel video decoders by default, and the environment variable that overrides it
 #: (read by :func:`decoder_count`; here, not in ``_videodecode``, so that manifest.json can

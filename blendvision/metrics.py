@@ -8,7 +8,10 @@ each metric, so measured and simulated series are judged identically.
   samples (the dissertation used +-300 frames at 30 fps);
 * relative standard deviation over the same window;
 * blend time: the first time after which a metric stays below a threshold;
-* concentration peaks: apex times, heights and widths; cycle time = apex spacing;
+* the cycle time: the dominant period of the series (:func:`dominant_period`, the one
+  rule every command reports as ``cycle_time_s``); the spacing of the concentration
+  peaks' apexes (:func:`apex_spacing`) is only a diagnostic beside it;
+* concentration peaks: apex times, heights and widths;
 * Lacey's mixing index with the finite-sample (particle count) correction.
 """
 
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -308,17 +312,22 @@ def blended_from_start(time_s: npt.ArrayLike, metric: npt.ArrayLike, blend_time_
     return bool(first.size > 0 and blend_time_s == first[0])
 
 
-def dominant_period_s(
+def first_autocorrelation_peak_s(
     time_s: npt.ArrayLike, values: npt.ArrayLike, *, min_prominence: float = 0.1
 ) -> float | None:
-    """Dominant period (s) of a uniformly sampled series, from its autocorrelation.
+    """Lag (s) of the first peak of a uniformly sampled series' autocorrelation.
 
     The lag of the first peak of the normalised autocorrelation of the
-    mean-removed series with a prominence of at least ``min_prominence``; for
-    a recycle concentration series this is the cycle time. ``None`` when there
-    is no such peak (an aperiodic or constant series). NaN samples count as
-    the mean. The autocorrelation is computed by FFT (:func:`blendvision.peaks.autocorrelation`,
-    the same numbers as ``scipy.signal.correlate``).
+    mean-removed series with a prominence of at least ``min_prominence``, on the
+    sample grid (no refinement). ``None`` when there is no such peak (an aperiodic
+    or constant series). NaN samples count as the mean. The autocorrelation is
+    computed by FFT (:func:`blendvision.peaks.autocorrelation`, the same numbers
+    as ``scipy.signal.correlate``).
+
+    Not the cycle time (that is :func:`dominant_period`): when the peaks of a
+    decaying series widen from cycle to cycle this first lag is biased (docs/methods.md,
+    "Cycle time", has the accuracy of each estimator). It starts
+    :func:`autocorrelation_period_s` and sets :func:`find_peaks`' default separation.
     """
     t = np.asarray(time_s, dtype=float)
     x = np.asarray(values, dtype=float)
@@ -358,7 +367,7 @@ def autocorrelation_period_s(
 ) -> float | None:
     """Period (s) from the spacing of successive autocorrelation peaks.
 
-    The first peak is the one :func:`dominant_period_s` finds (or, with
+    The first peak is the one :func:`first_autocorrelation_peak_s` finds (or, with
     ``near_s``, the highest autocorrelation peak between :data:`NEAR_LOW` and :data:`NEAR_HIGH` times ``near_s``);
     the highest local maximum within 0.3 spacing of where the next multiple
     is expected (the last lag found plus the last spacing; k <= ``max_multiples``,
@@ -366,10 +375,11 @@ def autocorrelation_period_s(
     each lag refined to sub-sample precision by the vertex of the parabola through
     its neighbours, and the period is the least-squares slope of those lags against k
     (``numpy.polyfit``). When the peaks widen from cycle to cycle (a decaying
-    recycle series) the first lag alone can be biased long (3.57 s against an apex
-    spacing of 3.05 s on the parabolic oil-0.15 simulation at 9.2 rpm); the spacing
-    of the multiples much less (3.12 s there; +3 % on Gaussian peaks that widen
-    from 0.3 to 3.9 s, in the tests). With one peak only, that lag. None without a peak.
+    recycle series) the first lag alone is biased, the spacing of the multiples much
+    less (+3 % on Gaussian peaks that widen from 0.3 to 3.9 s, in the tests; the
+    accuracy on series of known period is in docs/methods.md, "Cycle time"). With one
+    peak only, that lag. None without a peak.
+    The cycle time is this period tested against the noise floor (:func:`dominant_period`).
     """
     t = np.asarray(time_s, dtype=float)
     x = np.asarray(values, dtype=float)
@@ -425,7 +435,7 @@ def dominant_period_spread(
     max_segments: int = 8,
     min_prominence: float = 0.1,
 ) -> dict[str, float | int | list[float] | None]:
-    """Period of a record (:func:`autocorrelation_period_s`) with a standard uncertainty
+    """The cycle time of a record (:func:`dominant_period`) with a standard uncertainty
     from its own spread.
 
     The record is cut into ``K`` consecutive segments of at least
@@ -440,7 +450,8 @@ def dominant_period_spread(
 
     Returns
     -------
-    dict with ``period_s`` (None without a dominant period), ``standard_uncertainty_s``
+    dict with ``period_s`` (:func:`dominant_period`'s: None without a dominant period
+    above the noise floor), ``standard_uncertainty_s``
     (None with fewer than two segments that have a period), ``segment_periods_s``
     (list), ``n_segments`` (segments with a period), ``resolution_s`` (dt).
     """
@@ -452,7 +463,7 @@ def dominant_period_spread(
         raise ValueError("periods_per_segment must be positive and max_segments at least 2, "
                          f"got {periods_per_segment}, {max_segments}")
     dt = float(np.median(np.diff(t))) if t.size > 1 else float("nan")
-    period = autocorrelation_period_s(t, x, min_prominence=min_prominence)
+    period = dominant_period(t, x, min_prominence=min_prominence)["period_s"]
     empty: dict[str, float | int | list[float] | None] = {
         "period_s": period, "standard_uncertainty_s": None, "segment_periods_s": [],
         "n_segments": 0, "resolution_s": dt}
@@ -473,30 +484,103 @@ def dominant_period_spread(
             "n_segments": len(segments), "resolution_s": dt}
 
 
+#: The cycle time's rule in words (the summaries' ``method``), with :func:`dominant_period`.
+DOMINANT_PERIOD_METHOD = ("dominant period: least-squares spacing of the first autocorrelation peaks, "
+                          "each refined by a parabola (metrics.dominant_period), kept only above the "
+                          "noise floor 3/sqrt(n)")
+#: Apex spacing in words: a diagnostic beside the cycle time, never the cycle time.
+APEX_SPACING_METHOD = "apex spacing (median spacing of the concentration peaks), a diagnostic"
+
+
 def dominant_period(time_s: npt.ArrayLike, values: npt.ArrayLike, *,
                     min_prominence: float = 0.1) -> dict[str, float | None]:
-    """:func:`dominant_period_s` with its strength, tested against the noise floor.
+    """The cycle time: the dominant period of a series, tested against the noise floor.
+
+    The one rule for the cycle time of every command (``cycle_time_s`` of ``analyze``,
+    ``simulate`` with either transport, ``compare``'s verdict, the report and ``batch``).
+    The period is :func:`autocorrelation_period_s` (the least-squares spacing of the first
+    autocorrelation peaks, each refined by a parabola): on synthetic decaying series of
+    known period it is the most accurate of the estimators the package has (the first
+    autocorrelation peak, that spacing, the apex spacing; docs/methods.md, "Cycle time",
+    gives the numbers of ``tools/period_accuracy.py``).
 
     Returns ``{"period_s", "autocorrelation", "noise_floor"}``: the normalised
-    autocorrelation at the period's lag, and the level that white noise of the same
-    length exceeds with probability ~0.3 % (3 / sqrt(n), the large-sample standard
+    autocorrelation at the lag of the first autocorrelation peak (the one the spacing
+    starts from, :func:`first_autocorrelation_peak_s`), and the level that white noise of
+    the same length exceeds with probability ~0.3 % (3 / sqrt(n), the large-sample standard
     error of an autocorrelation coefficient). ``period_s`` is None when there is no
-    peak or when the peak does not rise above that floor: noise never defines a cycle.
+    peak or when that peak does not rise above the floor: noise never defines a cycle.
+    (The first peak, not the lag of the period itself: when the spacing of the peaks
+    drifts, the fitted period can fall between two peaks, where the autocorrelation is low.)
     """
     t = np.asarray(time_s, dtype=float)
     x = np.asarray(values, dtype=float)
-    period = dominant_period_s(t, x, min_prominence=min_prominence)
+    period = autocorrelation_period_s(t, x, min_prominence=min_prominence)
     finite = np.isfinite(x)
     n = int(finite.sum())
     floor = 3.0 / math.sqrt(n) if n else float("inf")
-    if period is None:
+    first = first_autocorrelation_peak_s(t, x, min_prominence=min_prominence)
+    if period is None or first is None:
         return {"period_s": None, "autocorrelation": None, "noise_floor": floor}
     dt = float(np.median(np.diff(t)))
-    lag = int(round(period / dt))
+    lag = int(round(first / dt))
     xm = np.where(finite, x - x[finite].mean(), 0.0)
     denom = float(xm @ xm)
     r = float(xm[:-lag] @ xm[lag:]) / denom if denom > 0 and 0 < lag < xm.size else 0.0
     return {"period_s": period if r > floor else None, "autocorrelation": r, "noise_floor": floor}
+
+
+def dominant_period_s(time_s: npt.ArrayLike, values: npt.ArrayLike, *,
+                      min_prominence: float = 0.1) -> float | None:
+    """The cycle time (s) alone: ``dominant_period(...)["period_s"]``."""
+    return dominant_period(time_s, values, min_prominence=min_prominence)["period_s"]
+
+
+def format_cycle_time(period_s: float | None) -> str:
+    """The cycle time as every command prints it: ``cycle time 3.50 s (dominant period)``."""
+    if period_s is None:
+        return "cycle time undetermined (no dominant period above the noise floor)"
+    return f"cycle time {period_s:.2f} s (dominant period)"
+
+
+def format_apex_spacing(spacing_s: float | None) -> str:
+    """The apex spacing as the commands print it, named as the diagnostic it is."""
+    if spacing_s is None:
+        return "apex spacing undetermined (fewer than two peaks; a diagnostic)"
+    return f"apex spacing {spacing_s:.2f} s (diagnostic)"
+
+
+#: The keys :func:`cycle_time_summary` gives a summary.
+CYCLE_TIME_KEYS = ("cycle_time_s", "cycle_time", "cycle_time_dominant_period", "cycle_time_apex_s",
+                   "cycle_time_apex")
+
+
+def cycle_time_summary(time_s: npt.ArrayLike, values: npt.ArrayLike, peaks: pd.DataFrame, *,
+                       rpm: float | None = None) -> dict[str, Any]:
+    """The cycle-time keys of a summary, the same for ``analyze`` and ``simulate``.
+
+    ``cycle_time_s`` (:func:`dominant_period`'s ``period_s``), ``cycle_time`` (it with
+    ``revolutions`` and ``method``), ``cycle_time_dominant_period`` (the rule's details:
+    ``period_s``, ``autocorrelation``, ``noise_floor``, ``revolutions``, ``method``),
+    ``cycle_time_apex_s`` (the diagnostic :func:`apex_spacing` of ``peaks``) and
+    ``cycle_time_apex`` (its details). Revolutions need ``rpm`` (None without it).
+    """
+    def rev(seconds: float | None) -> float | None:
+        return None if seconds is None or rpm is None else seconds * rpm / 60.0
+
+    period = dominant_period(time_s, values)
+    apex = apex_spacing(peaks)
+    median = apex.pop("apex_spacing_s")
+    return {
+        "cycle_time_s": period["period_s"],
+        "cycle_time": {"cycle_time_s": period["period_s"], "revolutions": rev(period["period_s"]),
+                       "method": DOMINANT_PERIOD_METHOD},
+        "cycle_time_dominant_period": {**period, "revolutions": rev(period["period_s"]),
+                                       "method": DOMINANT_PERIOD_METHOD},
+        "cycle_time_apex_s": median,
+        "cycle_time_apex": {"cycle_time_apex_s": median, **apex, "revolutions": rev(median),
+                            "method": APEX_SPACING_METHOD},
+    }
 
 
 def find_peaks(
@@ -514,8 +598,8 @@ def find_peaks(
     time_s : (n,) array of float, s; uniformly sampled
     concentration : (n,) array of float
     min_separation_s : float, optional
-        Minimum apex spacing. Default: half the series' dominant period
-        (:func:`dominant_period_s`, the recycle cycle), so grain-scale noise on a
+        Minimum apex spacing. Default: half the first autocorrelation peak's lag
+        (:func:`first_autocorrelation_peak_s`, about the cycle), so grain-scale noise on a
         mixed signal and peaks split in two are not counted as cycles; no
         constraint when the series has no dominant period.
     min_prominence : float, optional
@@ -552,7 +636,7 @@ def find_peaks(
         return empty
     prominence = peak_prominence_floor(c) if min_prominence is None else float(min_prominence)
     if min_separation_s is None:
-        period = dominant_period_s(t, c)
+        period = first_autocorrelation_peak_s(t, c)
         min_separation_s = None if period is None else 0.5 * period
     distance = None if not min_separation_s else max(1, int(round(min_separation_s / dt)))
     idx, props = peaks.find_peaks(c, prominence=prominence, distance=distance)
@@ -575,18 +659,19 @@ def find_peaks(
     )
 
 
-def cycle_time(peaks: pd.DataFrame) -> dict[str, float | int | None]:
-    """Cycle time from the spacing of peak apexes (chapter 4, first criterion).
+def apex_spacing(peaks: pd.DataFrame) -> dict[str, float | int | None]:
+    """Spacing of the peak apexes (chapter 4's first criterion): a diagnostic, not the cycle time.
 
-    Returns ``{"cycle_time_s": median spacing, "mean_s", "std_s", "n_intervals"}``;
-    the times are ``None`` with fewer than two peaks.
+    Returns ``{"apex_spacing_s": median spacing, "mean_s", "std_s", "n_intervals"}``;
+    the times are ``None`` with fewer than two peaks. The cycle time is
+    :func:`dominant_period`: apexes of noise, or a peak missed, move the spacing.
     """
     times = np.sort(np.asarray(peaks["time_s"], dtype=float)) if len(peaks) else np.array([])
     gaps = np.diff(times)
     if gaps.size == 0:
-        return {"cycle_time_s": None, "mean_s": None, "std_s": None, "n_intervals": 0}
+        return {"apex_spacing_s": None, "mean_s": None, "std_s": None, "n_intervals": 0}
     return {
-        "cycle_time_s": float(np.median(gaps)),
+        "apex_spacing_s": float(np.median(gaps)),
         "mean_s": float(gaps.mean()),
         "std_s": float(gaps.std(ddof=1)) if gaps.size > 1 else 0.0,
         "n_intervals": int(gaps.size),

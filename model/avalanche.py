@@ -517,7 +517,7 @@ def avalanche_blend(markers: pd.DataFrame, flow: Any, *, rest_angle_rad: float, 
     D = f gamma_dot d^2 with gamma_dot = ``shear_rate_1_s`` (the sliding layer's,
     :class:`model.regime.RegimeCriterion`). Returns (series with
     :data:`model.rtd.SERIES_COLUMNS`, info, transport); info holds
-    :func:`model.rtd.blend_summary`, ``dominant_period_s``, ``marker_fraction``,
+    :func:`model.rtd.blend_summary` (with the cycle time), ``dominant_period_s``, ``marker_fraction``,
     ``window_area_m2``, ``level_blend_time`` (:func:`model.transport.level_blend_time`) and
     ``surface_angle`` (:func:`sawtooth_summary`).
     """

@@ -1,8 +1,10 @@
 """Simulated vs measured concentration series: alignment and validation metrics.
 
 Chapter 4 judges a model by three criteria, always side by side with the
-experiment: the cycle time (spacing of the concentration peaks), the peak
-widths (dispersion), and the variance curve with the blend time it implies
+experiment: the cycle time (here the dominant period of each run's own series,
+:func:`blendvision.metrics.dominant_period`, the rule ``analyze`` and ``simulate``
+report; chapter 4 read it from the spacing of the concentration peaks, which stays
+as a diagnostic), the peak widths (dispersion), and the variance curve with the blend time it implies
 (figures 4-6, 4-10, 4-11, 4-14, 4-15). This module computes them for a pair of
 series; :mod:`model.report` draws the figures and writes the HTML report.
 
@@ -17,7 +19,7 @@ by the same code. The pipeline of one pair:
    grid in the measured clock and adds normalised concentrations, running
    variances (eq. 3-1, the same half window in seconds for both) and
    normalised variances.
-3. :func:`pair_metrics` computes cycle time, peak widths (each measured peak
+3. :func:`pair_metrics` computes cycle time (:func:`run_cycle_time`), peak widths (each measured peak
    beside the simulated peak of the same cycle, :func:`pair_peaks`), blend time
    and the discrepancy of the variance and concentration curves;
    :func:`compare_pair` runs the three steps.
@@ -615,21 +617,31 @@ class PeakPairing:
                 f"at {self.origin_s:.3g} s, paired when mutually nearest within {self.tolerance_cycles:g} cycle")
 
 
-def peak_pairing(aligned: pd.DataFrame, measured_peaks: pd.DataFrame) -> PeakPairing | None:
-    """The :class:`PeakPairing` of an aligned pair (:func:`aligned_frame`): each run's period is
-    its cycle time as the verdict states it (:func:`blendvision.metrics.autocorrelation_period_s`
-    of its normalised series over its own range of the grid: the spacing of the autocorrelation
-    peaks, which the widening of decaying peaks biases less than the first lag), the other run's
-    when it has none; the origin is the first apex of ``measured_peaks``. None when the measured
-    run has no peak or neither run has a period (then no peak is paired)."""
-    t = aligned["time_s"].to_numpy()
-    periods = {}
-    for name in ("measured", "simulated"):
-        c = aligned[f"{name}_normalised"].to_numpy()
-        own = np.isfinite(c)
-        periods[name] = metrics.autocorrelation_period_s(t[own], c[own]) if own.sum() >= 4 else None
-    pm = periods["measured"] or periods["simulated"]
-    ps = periods["simulated"] or periods["measured"]
+def run_cycle_time(run: Run) -> dict[str, Any]:
+    """The cycle time of a run with its spread: :func:`blendvision.metrics.dominant_period_spread`
+    of the run's own samples (``period_s`` is :func:`blendvision.metrics.dominant_period`'s).
+
+    On the run's own samples, not on the common grid, so that it is the number the run's
+    own command wrote (``cycle_time_s`` of ``analyze`` or ``simulate``) to the last digit.
+    """
+    return metrics.dominant_period_spread(run.time_s, run.concentration)
+
+
+def run_apex_spacing(run: Run, *, min_peak_separation_s: float | None = None) -> dict[str, Any]:
+    """The apex spacing of a run (a diagnostic beside its cycle time): :func:`blendvision.metrics.apex_spacing`
+    of :func:`blendvision.metrics.find_peaks` on the run's own samples, so that it is the run's own
+    summary's ``cycle_time_apex_s`` (with the default peak separation)."""
+    return metrics.apex_spacing(metrics.find_peaks(run.time_s, run.concentration,
+                                                   min_separation_s=min_peak_separation_s))
+
+
+def peak_pairing(measured_peaks: pd.DataFrame, cycle_times: Mapping[str, float | None]) -> PeakPairing | None:
+    """The :class:`PeakPairing` of a pair: each run's period is its cycle time as the verdict
+    states it (``cycle_times["measured"]``, ``["simulated"]``: :func:`run_cycle_time`), the
+    other run's when it has none; the origin is the first apex of ``measured_peaks``. None when
+    the measured run has no peak or neither run has a cycle time (then no peak is paired)."""
+    pm = cycle_times["measured"] or cycle_times["simulated"]
+    ps = cycle_times["simulated"] or cycle_times["measured"]
     if measured_peaks.empty or pm is None or ps is None:
         return None
     return PeakPairing(float(measured_peaks["time_s"].iloc[0]), pm, ps)
@@ -668,6 +680,7 @@ def _peak_records(peaks: pd.DataFrame, which: npt.NDArray[np.intp]) -> list[dict
 
 def pair_metrics(
     aligned: pd.DataFrame, levels: dict[str, float], *, rpm: float | None,
+    cycle_times: Mapping[str, float | None], apex_spacings: Mapping[str, Mapping[str, Any]],
     options: CompareOptions = CompareOptions(),
 ) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame]:
     """Chapter 4's criteria for one aligned pair; returns (metrics, measured peaks, simulated peaks).
@@ -676,8 +689,10 @@ def pair_metrics(
     normalised concentration over its own range of the grid; the widths of the
     first ``options.n_peak_widths`` measured peaks are set beside those of their
     simulated partners in time (:func:`pair_peaks` with :func:`peak_pairing`),
-    never beside the simulated peak of the same rank; cycle time by
-    :func:`blendvision.metrics.cycle_time`; blend time by
+    never beside the simulated peak of the same rank; the cycle time is each run's
+    ``cycle_times`` entry (:func:`run_cycle_time`, the dominant period), its
+    ``apex_spacings`` entry (:func:`run_apex_spacing`) beside it as a diagnostic
+    (``cycle_time_apex``); blend time by
     :func:`blendvision.metrics.blend_time` on the normalised variance with
     the same threshold on the normalised variance for both: ``blend_fraction *
     p_m(1-p_m) / p_m^2`` with ``p_m`` the measured mixed level, i.e. the
@@ -691,29 +706,37 @@ def pair_metrics(
     dt = float(np.median(np.diff(t)))
     p_m = levels["measured"]
     threshold = metrics.blend_variance_threshold(p_m, blend_fraction=options.blend_fraction) / p_m**2
-    peaks, cycles, blends, censored = {}, {}, {}, {}
+    peaks, blends, censored = {}, {}, {}
     for name in ("measured", "simulated"):
         c = aligned[f"{name}_normalised"].to_numpy()
         own = np.isfinite(c)
         peaks[name] = metrics.find_peaks(t[own], c[own], min_separation_s=options.min_peak_separation_s)
-        cycles[name] = metrics.cycle_time(peaks[name])
         variance = aligned[f"{name}_variance_normalised"].to_numpy()
         blends[name] = metrics.blend_time(t, variance, threshold)
         censored[name] = metrics.blended_from_start(t, variance, blends[name])
-    cm, cs = cycles["measured"]["cycle_time_s"], cycles["simulated"]["cycle_time_s"]
+    cm, cs = cycle_times["measured"], cycle_times["simulated"]
     cycle = {
         "measured_s": cm, "simulated_s": cs, "difference_s": _difference(cm, cs),
         "relative_difference": None if cm is None or cs is None else (cs - cm) / cm,
         "measured_revolutions": _revolutions(cm, rpm), "simulated_revolutions": _revolutions(cs, rpm),
-        "measured_n_intervals": cycles["measured"]["n_intervals"],
-        "simulated_n_intervals": cycles["simulated"]["n_intervals"],
-        "measured_std_s": cycles["measured"]["std_s"], "simulated_std_s": cycles["simulated"]["std_s"],
-        "how": "median spacing of successive concentration-peak apexes (metrics.find_peaks, "
-               "prominence above the larger of 10 % of each series' range and its counting-noise floor; "
-               "metrics.cycle_time)",
+        "how": metrics.DOMINANT_PERIOD_METHOD + ", of each run's own series (the value its analyze or "
+               "simulate summary gives as cycle_time_s)",
+    }
+    am, as_ = apex_spacings["measured"]["apex_spacing_s"], apex_spacings["simulated"]["apex_spacing_s"]
+    apex = {
+        "measured_s": am, "simulated_s": as_, "difference_s": _difference(am, as_),
+        "relative_difference": None if am is None or as_ is None else (as_ - am) / am,
+        "measured_revolutions": _revolutions(am, rpm), "simulated_revolutions": _revolutions(as_, rpm),
+        "measured_n_intervals": apex_spacings["measured"]["n_intervals"],
+        "simulated_n_intervals": apex_spacings["simulated"]["n_intervals"],
+        "measured_std_s": apex_spacings["measured"]["std_s"], "simulated_std_s": apex_spacings["simulated"]["std_s"],
+        "how": "a diagnostic, not the cycle time: median spacing of successive concentration-peak apexes "
+               "of each run's own series (metrics.find_peaks, prominence above the larger of 10 % of the "
+               "series' range and its counting-noise floor; metrics.apex_spacing: the value its analyze or "
+               "simulate summary gives as cycle_time_apex_s)",
     }
     pm, ps = peaks["measured"], peaks["simulated"]
-    pairing = peak_pairing(aligned, pm)
+    pairing = peak_pairing(pm, cycle_times)
     partner = pair_peaks(pm["time_s"], ps["time_s"], pairing=pairing)
     widths = []
     for i in range(options.n_peak_widths):
@@ -748,6 +771,7 @@ def pair_metrics(
             "how": f"mean of the last {options.tail_fraction:g} of each run (metrics.mixed_level)",
         },
         "cycle_time": cycle,
+        "cycle_time_apex": apex,
         "peak_widths": {
             "rows": widths,
             "pairing": None if pairing is None else dataclasses.asdict(pairing),
@@ -854,13 +878,14 @@ def decay_rate_per_cycle(
 
 def series_quantities(
     time_s: npt.ArrayLike, concentration: npt.ArrayLike, *, options: CompareOptions,
-    threshold: float | None = None, floor: float | None = None,
+    threshold: float | None = None, floor: float | None = None, period: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The verdict's quantities of one uniformly sampled series (chapter 4's criteria).
 
     ``mixed_level`` p (:func:`blendvision.metrics.mixed_level`); ``period``
     (:func:`blendvision.metrics.dominant_period_spread` of c / p: the cycle time
-    with its spread); ``n_intervals`` (peak intervals, :func:`~blendvision.metrics.cycle_time`);
+    with its spread; ``period`` when given, e.g. :func:`run_cycle_time` of the run's
+    own samples); ``n_intervals`` (peak intervals, :func:`~blendvision.metrics.apex_spacing`);
     ``blend_time_s`` (:func:`blendvision.metrics.blend_time` of the running
     variance of c / p, eq. 3-1, half window ``options.half_window_s``, below
     ``threshold``; default the series' own ``blend_fraction * p(1-p) / p^2``);
@@ -883,7 +908,8 @@ def series_quantities(
     norm = c / p
     half = max(1, int(round(options.half_window_s / dt)))
     variance = _variance(norm, half, "series")
-    period = metrics.dominant_period_spread(t, norm)
+    if period is None:
+        period = metrics.dominant_period_spread(t, norm)
     period_s = period["period_s"] if isinstance(period["period_s"], float) else None
     peaks = metrics.find_peaks(t, norm, min_separation_s=options.min_peak_separation_s)
     blend = metrics.blend_time(t, variance, threshold)
@@ -894,7 +920,7 @@ def series_quantities(
         "tail_std": float(np.std(tail * p, ddof=1)) if tail.size > 1 else 0.0,
         "tail_duration_s": float(tail.size * dt),
         "period": period,
-        "n_intervals": int(metrics.cycle_time(peaks)["n_intervals"] or 0),
+        "n_intervals": int(metrics.apex_spacing(peaks)["n_intervals"] or 0),
         "blend_time_s": blend,
         "blend_at_first_window": metrics.blended_from_start(t, variance, blend),
         "peak_widths_s": [float(w) for w in peaks["width_s"].iloc[: options.n_peak_widths]],
@@ -967,12 +993,15 @@ def _row(quantity: str, unit: str, measured: float | None, uncertainty: float | 
 
 def verdict(
     measured: Run, aligned: pd.DataFrame, levels: dict[str, float], *, threshold: float,
-    floor: float | None, pairing: PeakPairing | None, options: CompareOptions = CompareOptions(),
+    floor: float | None, pairing: PeakPairing | None, cycle_times: Mapping[str, dict[str, Any]],
+    options: CompareOptions = CompareOptions(),
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The verdict table of one pair: rows with columns :data:`VERDICT_COLUMNS`, and the details.
 
     Quantities (each run's own: :func:`series_quantities`): cycle time
-    (dominant period of c / p), blend time (the same normalised ``threshold``
+    (``cycle_times``: :func:`run_cycle_time` of each run's own samples, the dominant period,
+    so that it is the value the run's own summary gives; the measured variants' on the grid),
+    blend time (the same normalised ``threshold``
     for both, times on the measured clock), the widths of the first measured
     peaks, each against the simulated peak of the same cycle (:func:`pair_peaks` with
     ``pairing``; none when there is no partner) and its uncertainty from the variants'
@@ -994,10 +1023,11 @@ def verdict(
     variants = measured_variants(measured, dt)
     meas = {name: series_quantities(t, c, options=options, floor=floor) for name, (t, c) in variants.items()}
     # the nominal measured blend time uses the pair's threshold (the measured run's own criterion)
-    meas["nominal"] = series_quantities(*variants["nominal"], options=options, threshold=threshold, floor=floor)
+    meas["nominal"] = series_quantities(*variants["nominal"], options=options, threshold=threshold, floor=floor,
+                                        period=cycle_times["measured"])
     t_grid = aligned["time_s"].to_numpy()
     sim = series_quantities(t_grid, aligned["simulated"].to_numpy(), options=options, threshold=threshold,
-                            floor=floor)
+                            floor=floor, period=cycle_times["simulated"])
     nominal = meas["nominal"]
     others = {k: v for k, v in meas.items() if k != "nominal"}
     res = 2.0 * dt / np.sqrt(12.0)
@@ -1128,11 +1158,12 @@ def comparison_checks(
     few = []
     for side, q in (("measured", details["measured"]), ("simulated", details["simulated"])):
         if q["n_intervals"] < options.min_intervals:
-            few.append(f"the {side} cycle time rests on {q['n_intervals']} peak interval(s)")
+            few.append(f"the {side} series shows {q['n_intervals']} peak interval(s) on the common grid")
         if q["period"]["period_s"] is not None and q["period"]["n_segments"] < 2 and side == "measured":
             few.append("the measured record is too short for a spread of its period")
     checks.append(_check("cycles", "warning" if few else "ok", "; ".join(few) + (
-        f" (fewer than {options.min_intervals})" if few else "") if few else
+        f" (fewer than {options.min_intervals}: few cycles to judge its cycle time and peak widths by)"
+        if few else "") if few else
         f"{details['measured']['n_intervals']} measured and {details['simulated']['n_intervals']} simulated "
         "peak intervals"))
     notes = m.quality_notes
@@ -1184,7 +1215,12 @@ def compare_pair(measured: Run, simulated: Run, *, options: CompareOptions = Com
     alignment = align(measured, simulated, options=options)
     aligned, levels = aligned_frame(measured, simulated, alignment, options=options)
     rpm = measured.rpm or simulated.rpm
-    result, pm, ps = pair_metrics(aligned, levels, rpm=rpm, options=options)
+    cycle_times = {"measured": run_cycle_time(measured), "simulated": run_cycle_time(simulated)}
+    apex_spacings = {name: run_apex_spacing(run, min_peak_separation_s=options.min_peak_separation_s)
+                     for name, run in (("measured", measured), ("simulated", simulated))}
+    result, pm, ps = pair_metrics(aligned, levels, rpm=rpm, options=options,
+                                  cycle_times={k: v["period_s"] for k, v in cycle_times.items()},
+                                  apex_spacings=apex_spacings)
     alignment_dict = dataclasses.asdict(alignment)
     alignment_dict["offset_revolutions"] = _revolutions(alignment.offset_s, rpm)
     apex = first_apex_s(simulated, min_peak_separation_s=options.min_peak_separation_s)
@@ -1196,7 +1232,8 @@ def compare_pair(measured: Run, simulated: Run, *, options: CompareOptions = Com
     threshold = result["blend_time"]["threshold"]
     pairing = result["peak_widths"]["pairing"]
     rows, details = verdict(measured, aligned, levels, threshold=threshold, floor=floor,
-                            pairing=None if pairing is None else PeakPairing(**pairing), options=options)
+                            pairing=None if pairing is None else PeakPairing(**pairing), cycle_times=cycle_times,
+                            options=options)
     checks = comparison_checks(measured, simulated, alignment, details, threshold=threshold, floor=floor,
                                aligned=aligned, options=options)
     if floor is not None:
@@ -1207,8 +1244,10 @@ def compare_pair(measured: Run, simulated: Run, *, options: CompareOptions = Com
     else:
         result["variance_discrepancy"].update(rms_log10_above_floor=None, max_log10_above_floor=None)
     info = {
-        "measured": {"label": measured.label, "source": measured.source},
-        "simulated": {"label": simulated.label, "source": simulated.source, "model": simulated.model},
+        "measured": {"label": measured.label, "source": measured.source,
+                     "cycle_time_s": cycle_times["measured"]["period_s"]},
+        "simulated": {"label": simulated.label, "source": simulated.source, "model": simulated.model,
+                      "cycle_time_s": cycle_times["simulated"]["period_s"]},
         "rpm": rpm,
         "alignment": alignment_dict,
         "verdict": rows,

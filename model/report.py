@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from blendvision.metrics import format_apex_spacing, format_cycle_time
 from model.compare import PairComparison
 
 #: Columns of :func:`comparison_table` (long format: one row per number).
@@ -270,6 +271,8 @@ def comparison_table(pairs: list[PairComparison]) -> pd.DataFrame:
         add("cycle_time", "s", c["measured_s"], c["simulated_s"], c["difference_s"])
         add("cycle_time", "rev", c["measured_revolutions"], c["simulated_revolutions"])
         add("cycle_time_relative_difference", "1", value=c["relative_difference"])
+        a = m["cycle_time_apex"]  # a diagnostic beside the cycle time
+        add("cycle_time_apex", "s", a["measured_s"], a["simulated_s"], a["difference_s"])
         for w in m["peak_widths"]["rows"]:
             add(f"peak_width_{w['peak']}", "s", w["measured_s"], w["simulated_s"], w["difference_s"])
         b = m["blend_time"]
@@ -350,11 +353,13 @@ def _pair_section(doc: Mapping[str, Any], i: int) -> str:
     rows = [
         _row([_text("mixed level p")] + [_num(doc, f"{k}.mixed_level.{s}") for s in ("measured", "simulated")]
              + ["<td>–</td>"]),
-        _row([_text("cycle time (s)")] + [_num(doc, f"{k}.cycle_time.{s}")
-                                          for s in ("measured_s", "simulated_s", "difference_s")]),
+        _row([_text("cycle time (s), dominant period")] + [_num(doc, f"{k}.cycle_time.{s}")
+                                                           for s in ("measured_s", "simulated_s", "difference_s")]),
         _row([_text("cycle time (rev)")] + [_num(doc, f"{k}.cycle_time.{s}")
                                             for s in ("measured_revolutions", "simulated_revolutions")]
              + ["<td>–</td>"]),
+        _row([_text("apex spacing (s), diagnostic")] + [_num(doc, f"{k}.cycle_time_apex.{s}")
+                                                        for s in ("measured_s", "simulated_s", "difference_s")]),
         _row([_text("blend time (s)")] + [_num(doc, f"{k}.blend_time.{s}")
                                           for s in ("measured_s", "simulated_s", "difference_s")]),
         _row([_text("blend time (rev)")] + [_num(doc, f"{k}.blend_time.{s}")
@@ -367,7 +372,8 @@ def _pair_section(doc: Mapping[str, Any], i: int) -> str:
                             for s in ("measured_s", "simulated_s", "difference_s")]))
     out.append(_table(["quantity", "measured", "simulated", "simulated − measured"], rows))
     out.append('<p class="how">' + "<br>".join(html.escape(f"{name}: {p[key]['how']}") for name, key in (
-        ("mixed level", "mixed_level"), ("cycle time", "cycle_time"), ("peak widths", "peak_widths"),
+        ("mixed level", "mixed_level"), ("cycle time", "cycle_time"),
+        ("apex spacing (diagnostic)", "cycle_time_apex"), ("peak widths", "peak_widths"),
         ("blend time", "blend_time"))) + f"<br>blend criterion: {html.escape(p['blend_time']['criterion'])}</p>")
     v, c = f"{k}.variance_discrepancy", f"{k}.concentration_discrepancy"
     out.append(_table(["discrepancy", "RMS", "max |·|", "samples"], [
@@ -427,6 +433,7 @@ def _verdict_section(doc: Mapping[str, Any], i: int) -> str:
             f"{p['alignment']['offset_s']:.3g} s</h3>")
     table = _table(["quantity", "unit", "measured", "± U", "simulated", "relative difference", "tolerance",
                     "verdict", "note"], rows)
+    head += f"<p>{html.escape(cycle_times_text(p))}</p>"
     warnings = p.get("warnings", [])
     warn = ("<ul class=\"warn\">" + "".join(f"<li>{html.escape(w)}</li>" for w in warnings) + "</ul>"
             if warnings else '<p class="how">No warnings.</p>')
@@ -467,6 +474,15 @@ def _provenance_section(doc: Mapping[str, Any]) -> str:
     return "\n".join(out)
 
 
+def cycle_times_text(pair: Mapping[str, Any]) -> str:
+    """The cycle times of a pair as every command prints them (``comparison.json``'s ``cycle_time``),
+    with the apex spacing named as the diagnostic it is."""
+    c, a = pair["cycle_time"], pair["cycle_time_apex"]
+    return (f"measured {pair['measured']['label']}: {format_cycle_time(c['measured_s'])}, "
+            f"{format_apex_spacing(a['measured_s'])}; simulated {pair['simulated']['label']}: "
+            f"{format_cycle_time(c['simulated_s'])}, {format_apex_spacing(a['simulated_s'])}")
+
+
 def verdict_text(doc: Mapping[str, Any]) -> str:
     """The verdict tables and warnings of every pair as plain text (what ``compare`` prints)."""
     lines = []
@@ -474,6 +490,7 @@ def verdict_text(doc: Mapping[str, Any]) -> str:
         a = p["alignment"]
         lines.append(f"{p['simulated']['label']} ({p['simulated']['model'] or 'model not stated'}) vs measured "
                      f"{p['measured']['label']}: alignment {a['method']}, offset {a['offset_s']:.3g} s")
+        lines.append(f"  {cycle_times_text(p)}")
         header = ("quantity", "measured", "± U", "simulated", "rel. diff", "tol", "verdict")
         rows = [header]
         for r in p.get("verdict", []):
@@ -537,11 +554,12 @@ def render_html(doc: Mapping[str, Any], figures_png: Mapping[str, bytes]) -> str
         *[_verdict_section(doc, i) for i in range(len(pairs))],
         f'<p class="how">{html.escape(_VERDICT_HOW)}</p></section>',
         "<section><h2>Summary</h2>",
-        _table(["measured", "simulated", "model", "alignment", "offset (s)", "peak spacing meas. (s)",
-                "peak spacing sim. (s)", "blend meas. (s)", "blend sim. (s)",
+        _table(["measured", "simulated", "model", "alignment", "offset (s)", "cycle time meas. (s)",
+                "cycle time sim. (s)", "blend meas. (s)", "blend sim. (s)",
                 "RMS Δlog10 var above the noise floor"], summary),
-        '<p class="how">Peak spacing: median apex spacing (chapter 4); the verdict\'s cycle time is the '
-        "dominant period of the autocorrelation, which noise peaks do not move. The variance discrepancy "
+        '<p class="how">Cycle time: the dominant period of each run\'s own series (metrics.dominant_period, '
+        "the rule of analyze, simulate and the verdict), which noise peaks do not move; the apex spacing, "
+        "a diagnostic (chapter 4's peak spacing), is shown with each pair. The variance discrepancy "
         "clips both variances at the counting-noise floor (when the window size is known), so it does "
         "not measure how far a simulated variance decays below what a video can see.</p>",
         "<h3>Parameters as given</h3>",

@@ -367,7 +367,7 @@ def blend_summary(
     absolute_variance: float = DISSERTATION_VARIANCE_LEVEL,
     period_s: float | None = None,
 ) -> dict[str, Any]:
-    """Blend times, peaks and cycle time of a series with :data:`SERIES_COLUMNS`.
+    """Blend times, peaks and the cycle time of a series with :data:`SERIES_COLUMNS`.
 
     * ``blend_time``: running variance below ``blend_fraction * p(1-p)`` (the
       experiment's criterion, ``p`` = the marker fraction, the known mixed level);
@@ -377,7 +377,11 @@ def blend_summary(
       concentration as a fraction;
     * ``percent_variance_blend_time``: the same 0.03 read as 3 %^2 with the
       concentration in percent, i.e. ``3e-4`` in fraction units;
-    * ``peaks`` and ``cycle_time`` from :func:`blendvision.metrics.find_peaks`.
+    * ``peaks`` from :func:`blendvision.metrics.find_peaks`;
+    * the cycle-time keys of :func:`blendvision.metrics.cycle_time_summary`: ``cycle_time_s``
+      (the dominant period, :func:`blendvision.metrics.dominant_period`, the rule ``analyze``
+      uses), ``cycle_time``, ``cycle_time_dominant_period``, and the apex spacing beside it
+      as a diagnostic (``cycle_time_apex_s``, ``cycle_time_apex``).
     Revolutions are given when ``period_s`` (drum period) is.
     """
     t = series["time_s"].to_numpy(dtype=float)
@@ -386,7 +390,8 @@ def blend_summary(
     var_threshold = metrics.blend_variance_threshold(marker_fraction, blend_fraction=blend_fraction)
     # "3 %" read with the concentration in percent: 3 %^2 = 3e-4 in fraction units.
     pct_threshold = absolute_variance * 100.0 * 1e-4
-    peaks = metrics.find_peaks(t, series["concentration"].to_numpy(dtype=float))
+    c = series["concentration"].to_numpy(dtype=float)
+    peaks = metrics.find_peaks(t, c)
     return {
         "blend_time": _criterion(
             f"running variance < {blend_fraction:g} * p(1-p), p = {marker_fraction:g}",
@@ -405,6 +410,6 @@ def blend_summary(
             pct_threshold, t, var, period_s,
         ),
         "peaks": peaks,
-        "cycle_time": metrics.cycle_time(peaks),
-        "mixed_level": metrics.mixed_level(series["concentration"].to_numpy(dtype=float)),
+        **metrics.cycle_time_summary(t, c, peaks, rpm=None if period_s is None else 60.0 / period_s),
+        "mixed_level": metrics.mixed_level(c),
     }

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import pandas as pd
 
-from blendvision import defaults, limits, validation
+from blendvision import defaults, limits, metrics, validation
 from blendvision.progress import progress
 from blendvision.metrics import RunningWindow, blend_variance_threshold
 from blendvision.results import SavedResult, Summary
@@ -263,8 +263,17 @@ class SimulationSummary(Summary):
 
     @property
     def cycle_time_s(self) -> float | None:
-        """Median spacing of the concentration peaks, s."""
+        """Cycle time: the dominant period of the series, s (None: no period above the noise).
+
+        :func:`blendvision.metrics.dominant_period`, the rule of ``analyze``; the apex
+        spacing stays beside it as :attr:`cycle_time_apex_s`.
+        """
         return self.details["cycle_time_s"]
+
+    @property
+    def cycle_time_apex_s(self) -> float | None:
+        """Median spacing of the concentration peaks (a diagnostic), s (None: fewer than two peaks)."""
+        return self.details["cycle_time_apex_s"]
 
     @property
     def mean_residence_time_s(self) -> float:
@@ -622,14 +631,13 @@ def _with_direct(details: dict[str, Any], info: dict[str, Any], polygon: np.ndar
         warnings.append("direct transport: no default window fits under the layer in chapter 4's camera quadrant "
                         "for this surface; it lies on the downhill half of the surface instead (give --window-band-m "
                         "to choose one)")
-    details["recycle"] = {k: details[k] for k in ("cycle_time_s", "cycle_time", "blend_time", "rsd_blend_time",
-                                                  "absolute_variance_blend_time", "percent_variance_blend_time",
-                                                  "mixed_level", "peaks")}
-    for key in ("blend_time", "rsd_blend_time", "absolute_variance_blend_time", "percent_variance_blend_time",
-                "mixed_level", "peaks", "cycle_time"):
+    shared = (*metrics.CYCLE_TIME_KEYS, "blend_time", "rsd_blend_time", "absolute_variance_blend_time",
+              "percent_variance_blend_time", "mixed_level", "peaks")
+    details["recycle"] = {k: details[k] for k in shared}
+    for key in shared:
         details[key] = info[key]
-    details["cycle_time_s"] = info["dominant_period_s"]
-    details["cycle_time_apex_spacing_s"] = info["cycle_time"]["cycle_time_s"]
+    # the name this key had before cycle_time_apex_s meant the window's apex spacing (docs/formats.md)
+    details["cycle_time_apex_spacing_s"] = info["cycle_time_apex_s"]
     details["direct_transport"] = {
         "diffusion_coefficient": o.diffusion_coefficient, "n_tracers": info["n_tracers"],
         "dt_s": info.get("walk_dt_s"),  # None in the avalanching regime: model.avalanche has no walk step
@@ -1005,9 +1013,7 @@ def _details(o: SimulateOptions, label: str, drum: Drum, operation: Operation, m
         "advection": {"dt_s": o.dt_s, "steps": cycle.n_steps, "time_s": cycle.time_s,
                       "wall_returns": cycle.wall_returns},
         "mean_residence_time_s": tbar,
-        "cycle_time_s": blend["cycle_time"]["cycle_time_s"],
-        "cycle_time_apex_s": blend["cycle_time"]["cycle_time_s"],  # the key analyze gives its apex spacing
-        "cycle_time": blend["cycle_time"],
+        **{key: blend[key] for key in metrics.CYCLE_TIME_KEYS},  # the dominant period; the apex spacing beside it
         "blend_time": blend["blend_time"],
         "rsd_blend_time": blend["rsd_blend_time"],
         "absolute_variance_blend_time": blend["absolute_variance_blend_time"],

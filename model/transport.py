@@ -721,10 +721,10 @@ def direct_blend(markers: pd.DataFrame, flow: Any, *, window_polygon_m: npt.Arra
     """:func:`direct_transport`, then the experiment's metrics on the window series.
 
     Returns (series with :data:`model.rtd.SERIES_COLUMNS`, info, transport). info
-    holds :func:`model.rtd.blend_summary` (blend times, apex peaks and their
-    spacing) with the marker fraction of the tracers, plus
-    ``dominant_period_s`` (:func:`blendvision.metrics.dominant_period_s`, the
-    cycle time from the whole signal).
+    holds :func:`model.rtd.blend_summary` (blend times, apex peaks, the cycle time
+    ``cycle_time_s`` = :func:`blendvision.metrics.dominant_period`, the apex spacing
+    beside it) with the marker fraction of the tracers, plus ``dominant_period_s``
+    (the same cycle time, under the name it had first).
     """
 
     moved = direct_transport(markers, flow, window_polygon_m=window_polygon_m, duration_s=duration_s, rng=rng,
@@ -743,18 +743,17 @@ def window_series_summary(counts: pd.DataFrame, *, marker_fraction: float, windo
     """The window's concentration series (running variance, eq. 3-1) and its blend summary.
 
     One home for what the direct transport and the avalanche transport report of their window
-    counts: the blend times of :func:`model.rtd.blend_summary`, the dominant period
-    (:func:`blendvision.metrics.dominant_period_s`), the marker fraction and window area, and
+    counts: the blend times and the cycle time of :func:`model.rtd.blend_summary` (its
+    ``cycle_time_s``, :func:`blendvision.metrics.dominant_period`, also as ``dominant_period_s``),
+    the marker fraction and window area, and
     the level-checked blend time (:func:`level_blend_time`).
     """
-    from blendvision import metrics
     from model import rtd
 
     half = rtd.half_window_samples(half_window_s, series_dt_s)
     series = rtd.concentration_series(counts["time_s"], counts["concentration"], half_window=half)
     info = rtd.blend_summary(series, marker_fraction=marker_fraction, period_s=2.0 * math.pi / abs(omega_rad_s))
-    info["dominant_period_s"] = metrics.dominant_period_s(series["time_s"].to_numpy(dtype=float),
-                                                          series["concentration"].to_numpy(dtype=float))
+    info["dominant_period_s"] = info["cycle_time_s"]
     info["marker_fraction"] = marker_fraction
     info["window_area_m2"] = window_area_m2
     info["level_blend_time"] = level_blend_time(series, marker_fraction=marker_fraction,

@@ -100,8 +100,9 @@ def test_cycle_time_is_the_dominant_period_with_the_apex_spacing_beside_it(tmp_p
     assert s["cycle_time_s"] == pytest.approx(period_s, rel=0.03)
     assert s["cycle_time_s"] == pytest.approx(metrics.dominant_period(tt, c)["period_s"])
     assert s["cycle_time_dominant_period"]["period_s"] == s["cycle_time_s"]
-    assert s["cycle_time_apex_s"] == metrics.cycle_time(metrics.find_peaks(tt, c))["cycle_time_s"]
-    assert s["cycle_time"]["cycle_time_s"] == s["cycle_time_apex_s"]
+    apex = metrics.apex_spacing(metrics.find_peaks(tt, c))["apex_spacing_s"]
+    assert s["cycle_time_apex_s"] == s["cycle_time_apex"]["cycle_time_apex_s"] == apex  # the diagnostic
+    assert s["cycle_time"]["cycle_time_s"] == s["cycle_time_s"]
 
 
 def test_quality_counts_markers_with_the_same_rule(tmp_path):

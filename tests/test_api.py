@@ -16,6 +16,7 @@ import pytest
 
 import blendvision as bv
 from blendvision import cli
+from blendvision.defaults import SUMMARY_SCHEMA_VERSION
 from blendvision.metrics import RunningWindow
 from blendvision.schema import summary_schema, validate_summary
 from model.simulation import SimulateOptions, simulate_preset
@@ -127,8 +128,9 @@ SUMMARY_FILE = {"analyze": "summary.json", "flow": "summary.json", "seed": "seed
 def test_every_summary_follows_the_schema(runs, command):
     doc = json.loads((runs[command][0] / SUMMARY_FILE[command]).read_text())
     validate_summary(doc)
-    assert doc["command"] == command and doc["schema_version"] == summary_schema()["properties"][
-        "schema_version"]["pattern"][1:].split("\\")[0] + ".0"
+    major = summary_schema()["properties"]["schema_version"]["pattern"][1:].split("\\")[0]
+    assert doc["command"] == command and doc["schema_version"] == SUMMARY_SCHEMA_VERSION
+    assert SUMMARY_SCHEMA_VERSION.split(".")[0] == major
     assert isinstance(doc["warnings"], list)
 
 

@@ -107,13 +107,15 @@ def test_analyze_reproduces_the_true_concentration_and_metrics(video, tmp_path, 
     assert s["rsd_blend_time"]["threshold"] == 0.05
     assert len(s["peaks"]) == 4
     assert_allclose([p["time_s"] for p in s["peaks"]], (np.arange(4) * 10 + 8) / FPS, atol=1e-6)
-    assert_allclose(s["cycle_time_s"], 10 / FPS, atol=1e-6)
+    # the dominant period: the autocorrelation lags refined between samples, here within 0.05 frame of 10
+    assert_allclose(s["cycle_time_s"], 10 / FPS, atol=0.05 / FPS)
+    assert_allclose(s["cycle_time_apex_s"], 10 / FPS, atol=1e-6)
     assert_allclose(s["drum"]["period_s"], 60 / 4.6)
     assert json.loads((out / "window.json").read_text()) == AnalysisWindow(RECT, SIZE).to_json()
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["parameters"]["half_window"] == HALF
     assert manifest["inputs"][0]["size_bytes"] == video.stat().st_size
-    assert "Blend time 1.5 s" in stdout and "cycle time 0.3 s" in stdout
+    assert "Blend time 1.5 s" in stdout and "cycle time 0.33 s (dominant period)" in stdout
     assert len(stdout.strip().splitlines()) == 1
 
 

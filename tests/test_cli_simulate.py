@@ -65,7 +65,7 @@ def test_summary_agrees_with_the_files(run15):
     assert summary["factor_of_safety_at_failure"] == pytest.approx(1.0, abs=1e-6)
     assert 0 < summary["failure_angle_deg"] < 90 and summary["delta0_m"] > 0
     assert summary["dissertation_blend_time_s"] == 29.0
-    # the cycle: peak spacing close to the mean residence time
+    # the cycle time (the dominant period) close to the mean residence time
     assert summary["cycle_time_s"] == pytest.approx(summary["mean_residence_time_s"], rel=0.15)
     assert summary["tracers"]["uncrossed_weight_fraction"] == 0.0
     direct = pd.read_csv(run15 / "direct.csv")

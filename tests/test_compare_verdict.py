@@ -163,7 +163,7 @@ def test_uncertainty_parts_band_and_halves():
     ({"simulated": {"radius_m": 0.12}}, "drum geometry", "radius_m measured 0.1, simulated 0.12"),
     ({"simulated": {"fill_fraction": 0.5}}, "drum geometry", "fill_fraction"),
     ({"simulated": {"window_m": SQUARE_M + [0.015, 0.0]}}, "analysis window", "overlap by 14%"),
-    ({"n_sim_peaks": 3}, "cycles", "simulated cycle time rests on 2 peak interval(s)"),
+    ({"n_sim_peaks": 3}, "cycles", "simulated series shows 2 peak interval(s)"),
     ({"measured": {"quality_notes": ("3 timestamp gap(s)",)}}, "measured quality", "3 timestamp gap(s)"),
     ({"measured": {"window_px": 3000.0}}, "noise floor", "within x2 of the counting-noise floor"),
     ({"simulated": {"seeded_start_s": 2.0}, "align": "first-peak"}, "alignment", "seeded from the video"),

@@ -166,3 +166,12 @@ def test_the_grain_mask_table_is_what_the_script_gives():
     text = (ROOT / "docs" / "real-footage.md").read_text()
     block = text[text.index(tool.START) + len(tool.START):text.index(tool.END)].strip()
     assert block == tool.table(), "run tools/grain_mask_table.py --write"
+
+
+def test_the_period_accuracy_table_is_what_the_script_gives():
+    """docs/methods.md's accuracy of the period estimators, rerun whole by tools/period_accuracy.py (about 9 s:
+    720 synthetic series of known period, three estimators each)."""
+    tool = load_tool("period_accuracy")
+    text = (ROOT / "docs" / "methods.md").read_text()
+    block = text[text.index(tool.START) + len(tool.START):text.index(tool.END)].strip()
+    assert block == tool.table(), "run tools/period_accuracy.py --write"

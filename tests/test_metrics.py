@@ -10,8 +10,8 @@ from numpy.testing import assert_allclose, assert_array_equal
 from blendvision import metrics
 from blendvision.metrics import (
     PEAK_COLUMNS,
+    apex_spacing,
     blend_time,
-    cycle_time,
     find_peaks,
     lacey_index,
     mixed_level,
@@ -153,7 +153,7 @@ def test_blend_time_raises():
             blend_time(np.arange(3.0), np.arange(3.0), bad)
 
 
-# ------------------------------------------------------------ peaks and cycle time
+# ------------------------------------------------------------ peaks and apex spacing
 
 def pulse_train(period_s: float, sigma_s: float, n: int, dt: float = 1 / 30):
     t = np.arange(0, period_s * (n + 0.5), dt)
@@ -162,7 +162,7 @@ def pulse_train(period_s: float, sigma_s: float, n: int, dt: float = 1 / 30):
     return t, 0.2 * c, apexes
 
 
-def test_periodic_signal_gives_its_cycle_time_and_widths():
+def test_periodic_signal_gives_its_apex_spacing_and_widths():
     t, c, apexes = pulse_train(period_s=6.0, sigma_s=0.5, n=5)
     peaks = find_peaks(t, c)
     assert tuple(peaks.columns) == PEAK_COLUMNS
@@ -172,8 +172,8 @@ def test_periodic_signal_gives_its_cycle_time_and_widths():
     fwhm = 2 * np.sqrt(2 * np.log(2)) * 0.5
     assert_allclose(peaks["width_s"], fwhm, rtol=0.02)
     assert_allclose(peaks["right_s"] - peaks["left_s"], peaks["width_s"], rtol=1e-9)
-    ct = cycle_time(peaks)
-    assert_allclose(ct["cycle_time_s"], 6.0, atol=1 / 30)
+    ct = apex_spacing(peaks)
+    assert_allclose(ct["apex_spacing_s"], 6.0, atol=1 / 30)
     assert_allclose(ct["mean_s"], 6.0, atol=1 / 30)
     assert ct["n_intervals"] == 4
     assert ct["std_s"] < 1 / 30
@@ -191,13 +191,13 @@ def test_constant_and_short_signals_have_no_peaks():
     for t, c in [(np.arange(10.0), np.full(10, 0.3)), (np.arange(2.0), np.ones(2))]:
         peaks = find_peaks(t, c)
         assert tuple(peaks.columns) == PEAK_COLUMNS and len(peaks) == 0
-    ct = cycle_time(find_peaks(np.arange(10.0), np.full(10, 0.3)))
-    assert ct == {"cycle_time_s": None, "mean_s": None, "std_s": None, "n_intervals": 0}
+    ct = apex_spacing(find_peaks(np.arange(10.0), np.full(10, 0.3)))
+    assert ct == {"apex_spacing_s": None, "mean_s": None, "std_s": None, "n_intervals": 0}
 
 
-def test_cycle_time_of_two_peaks():
+def test_apex_spacing_of_two_peaks():
     peaks = pd.DataFrame({"time_s": [3.0, 1.0]})
-    assert cycle_time(peaks) == {"cycle_time_s": 2.0, "mean_s": 2.0, "std_s": 0.0, "n_intervals": 1}
+    assert apex_spacing(peaks) == {"apex_spacing_s": 2.0, "mean_s": 2.0, "std_s": 0.0, "n_intervals": 1}
 
 
 def test_find_peaks_raises():
@@ -240,14 +240,58 @@ def test_dominant_period_of_a_decaying_pulse_train():
     t = np.arange(0, 60, 1 / 30)
     c = 0.05 + 0.2 * np.exp(-t / 15) * np.exp(-(((t % 6.0) - 3.0) ** 2) / 0.1)
     assert_allclose(metrics.dominant_period_s(t, c), 6.0, atol=1 / 30)
+    assert_allclose(metrics.first_autocorrelation_peak_s(t, c), 6.0, atol=1 / 30)
+    assert metrics.dominant_period_s(t, c) == metrics.dominant_period(t, c)["period_s"]
 
 
 def test_dominant_period_is_none_without_periodicity():
     t = np.arange(100.0)
-    assert metrics.dominant_period_s(t, np.full(100, 0.3)) is None
-    assert metrics.dominant_period_s(t, np.exp(-t / 10)) is None
-    with pytest.raises(ValueError, match="equal length"):
-        metrics.dominant_period_s(t, np.ones(5))
+    for estimate in (metrics.dominant_period_s, metrics.first_autocorrelation_peak_s):
+        assert estimate(t, np.full(100, 0.3)) is None
+        assert estimate(t, np.exp(-t / 10)) is None
+        with pytest.raises(ValueError, match="equal length"):
+            estimate(t, np.ones(5))
+
+
+def widening_pulses(period_s: float, *, length_s: float = 60.0, dt: float = 1 / 30):
+    """Gaussian peaks exactly ``period_s`` apart, equal areas, whose FWHM grows from 0.15 to 0.8 periods."""
+    t = np.arange(0.0, length_s, dt)
+    c = np.zeros_like(t)
+    for k in range(int(length_s / period_s) + 2):
+        centre = 0.6 * period_s + k * period_s
+        sigma = (0.15 + 0.65 * centre / length_s) * period_s / 2.3548
+        c += np.exp(-0.5 * ((t - centre) / sigma) ** 2) / sigma
+    return t, 0.05 + 0.01 * c
+
+
+@pytest.mark.parametrize("period_s", [3.17, 4.43, 6.61])
+def test_the_cycle_time_is_the_autocorrelation_peak_spacing_not_the_first_lag(period_s):
+    """Peaks that widen from cycle to cycle bias the first autocorrelation lag; the rule
+    (the spacing of the first autocorrelation peaks, tools/period_accuracy.py) stays within 1 %."""
+    t, c = widening_pulses(period_s)
+    period = metrics.dominant_period(t, c)
+    assert period["period_s"] == metrics.autocorrelation_period_s(t, c)
+    assert abs(period["period_s"] / period_s - 1) < 0.01
+    assert abs(period["period_s"] / period_s - 1) < abs(metrics.first_autocorrelation_peak_s(t, c) / period_s - 1)
+
+
+def test_the_cycle_time_summary_holds_the_rule_and_the_apex_spacing_as_a_diagnostic():
+    t, c = widening_pulses(4.43)
+    peaks = metrics.find_peaks(t, c)
+    keys = metrics.cycle_time_summary(t, c, peaks, rpm=9.2)
+    assert tuple(keys) == metrics.CYCLE_TIME_KEYS
+    period = metrics.dominant_period(t, c)["period_s"]
+    assert keys["cycle_time_s"] == keys["cycle_time"]["cycle_time_s"] == period
+    assert keys["cycle_time_dominant_period"]["period_s"] == period
+    assert_allclose(keys["cycle_time"]["revolutions"], period * 9.2 / 60)
+    assert keys["cycle_time_apex_s"] == keys["cycle_time_apex"]["cycle_time_apex_s"] == \
+        metrics.apex_spacing(peaks)["apex_spacing_s"]
+    assert "diagnostic" in keys["cycle_time_apex"]["method"]
+    assert metrics.cycle_time_summary(t, c, peaks)["cycle_time"]["revolutions"] is None
+    assert metrics.format_cycle_time(3.4960172) == "cycle time 3.50 s (dominant period)"
+    assert "undetermined" in metrics.format_cycle_time(None)
+    assert metrics.format_apex_spacing(3.6) == "apex spacing 3.60 s (diagnostic)"
+    assert "undetermined" in metrics.format_apex_spacing(None)
 
 
 def test_default_peaks_ignore_noise_on_the_mixed_tail():

@@ -55,11 +55,11 @@ def test_the_blend_criterion_uses_the_runs_own_mixed_level():
     assert level == 1e-3 and "absolute" in text
 
 
-def test_cycle_time_is_the_median_apex_spacing():
-    """cycle-mean: one long gap (a missed peak) must not move the cycle time."""
+def test_apex_spacing_is_the_median_apex_spacing():
+    """cycle-mean: one long gap (a missed peak) must not move the apex spacing."""
     peaks = pd.DataFrame({"time_s": [0.0, 1.0, 2.0, 3.0, 10.0]})
-    c = metrics.cycle_time(peaks)
-    assert c["cycle_time_s"] == 1.0 and c["mean_s"] == 2.5 and c["n_intervals"] == 4
+    c = metrics.apex_spacing(peaks)
+    assert c["apex_spacing_s"] == 1.0 and c["mean_s"] == 2.5 and c["n_intervals"] == 4
 
 
 def test_rtd_bins_are_centred_on_the_grid_nodes():

@@ -64,7 +64,9 @@ def _f(value: Any, digits: int = 3) -> str:
 
 
 def markdown(doc: dict[str, Any], *, refused: tuple[int, str]) -> str:
-    """The demonstration as Markdown: commands, alignment, verdict table, warnings, xcorr refusal."""
+    """The demonstration as Markdown: commands, alignment, cycle times, verdict table, warnings, xcorr refusal."""
+    from model.report import cycle_times_text
+
     (pair,) = doc["pairs"]
     a = pair["alignment"]
     lines = ["```"]
@@ -73,6 +75,7 @@ def markdown(doc: dict[str, Any], *, refused: tuple[int, str]) -> str:
               f"Alignment: **{a['method']}**, offset {a['offset_s']:.2f} s "
               f"(the simulated first peak lands at {a['first_simulated_apex_s']:.2f} s "
               "on the measured clock, inside the record).", "",
+              f"Cycle times, as `compare` prints them: {cycle_times_text(pair)}.", "",
               "| quantity | measured ± U | simulated | relative difference | tolerance | verdict |",
               "|---|---|---|---|---|---|"]
     for r in pair["verdict"]:

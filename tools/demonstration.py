@@ -50,6 +50,7 @@ def table() -> str:
     except AlignmentError:
         xcorr = "`--align xcorr` is refused: it puts the first simulated peak outside the measured record"
     a, c, b, w = pair["alignment"], pair["cycle_time"], pair["blend_time"], pair["peak_widths"]["rows"]
+    ap = pair["cycle_time_apex"]
     v = pair["variance_discrepancy"]
     widths_m = ", ".join("–" if r["measured_s"] is None else f"{r['measured_s']:.2f}" for r in w)
     widths_s = ", ".join("–" if r["simulated_s"] is None else f"{r['simulated_s']:.2f}" for r in w)
@@ -61,9 +62,10 @@ def table() -> str:
         f"| alignment | reference clock | {a['offset_s']:+.2f} s ({a['method']}, the default); {xcorr} |",
         f"| free surface | 33° (drawn by synth) | {simulated.summary['failure_angle_deg']:.1f}° at failure |",
         f"| mixed level p | {pair['mixed_level']['measured']:.4f} | {pair['mixed_level']['simulated']:.4f} |",
-        f"| cycle time (median apex spacing) | {_s(c['measured_s'])} ({c['measured_revolutions']:.2f} rev) "
+        f"| cycle time (dominant period) | {_s(c['measured_s'])} ({c['measured_revolutions']:.2f} rev) "
         f"| {_s(c['simulated_s'])} ({c['simulated_revolutions']:.2f} rev), "
         f"{100 * c['relative_difference']:+.0f} % |",
+        f"| apex spacing (median, a diagnostic) | {_s(ap['measured_s'])} | {_s(ap['simulated_s'])} |",
         f"| full width at half prominence, first {len(w)} peaks (s) | {widths_m} | {widths_s} |",
         f"| blend time (same relative criterion) | {_s(b['measured_s'], 1)} | {_s(b['simulated_s'], 1)} "
         "on the measured clock |",

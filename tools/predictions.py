@@ -96,7 +96,7 @@ def prediction(name: str, *, n_tracers: int = N_TRACERS, model: str = "parabolic
 def cycle_maxima(series: pd.DataFrame, period_s: float | None) -> list[float]:
     """The window's highest concentration over the first half cycle from the start t0 (the start and
     any first arrival), then over each of the next two cycles, [t0 + (k - 1/2) T, t0 + (k + 1/2) T) for
-    k = 1, 2 (T the dominant period): the first pass and the markers' first two returns, read off
+    k = 1, 2 (T the cycle time, the dominant period): the first pass and the markers' first two returns, read off
     the series itself rather than the peak finder's list (which may or may not count the first
     sample as a peak). Empty without a dominant period."""
     if not period_s:
@@ -113,7 +113,7 @@ def _fmt(value: float | None, digits: int = 1) -> str:
 
 
 HEADER = ("| model | markers | preset | surface (deg) | delta0 (mm) | markers on window streamlines | "
-          "window mean conc. | window max: first half cycle, one and two cycles later (conc.) | dominant period (s) | predicted blend time (s) | "
+          "window mean conc. | window max: first half cycle, one and two cycles later (conc.) | cycle time (s), dominant period | predicted blend time (s) | "
           "with level check (s) | measured (s) |\n"
           "|---|---|---|---|---|---|---|---|---|---|---|---|")
 

@@ -125,8 +125,13 @@ def human_summary(s: dict[str, Any], out: Path) -> str:
         lost += f" {s['frames_garbage']} frame(s) decoded to garbage and were left out (summary.json gaps)."
     elif s["garbage_frames"]["count"]:
         lost += f" {s['garbage_frames']['count']} frame(s) look like garbage and were kept (--keep-garbage-frames)."
-    bt, rt, ct = s["blend_time"], s["rsd_blend_time"], s["cycle_time"]
-    dp = s["cycle_time_dominant_period"]
+    from blendvision.metrics import format_apex_spacing, format_cycle_time
+
+    bt, rt = s["blend_time"], s["rsd_blend_time"]
+    cycle, apex = s["cycle_time"], s["cycle_time_apex"]
+
+    def rev(entry: dict[str, Any]) -> str:
+        return "" if entry["revolutions"] is None else f", {entry['revolutions']:.2f} rev"
     return (
         f"Analysed {s['frames_analysed']} frames of {s['video']} ({s['fps']:g} fps, "
         f"{s['duration_s']:.1f} s, timestamps from {s['timestamp_source']}).{lost} "
@@ -134,10 +139,8 @@ def human_summary(s: dict[str, Any], out: Path) -> str:
         f"Mixed concentration {s['mixed_level']:.4f}; running variance over "
         f"+-{s['half_window']['samples']} frames ({s['half_window']['seconds']:.1f} s). "
         f"{blend(bt, 'Blend time')}; {blend(rt, 'RSD blend time')}. "
-        f"{len(s['peaks'])} concentration peaks, apex spacing "
-        f"{'undetermined (fewer than two peaks)' if ct['cycle_time_s'] is None else dur(ct['cycle_time_s'], ct['revolutions'])}; "
-        f"cycle time {'undetermined (no period above the noise)' if dp['period_s'] is None else dur(dp['period_s'], dp['revolutions'])} "
-        f"(dominant period). "
+        f"{format_cycle_time(s['cycle_time_s'])}{rev(cycle)}; "
+        f"{len(s['peaks'])} concentration peaks, {format_apex_spacing(s['cycle_time_apex_s'])}{rev(apex)}. "
         f"Results in {out}."
     )
 

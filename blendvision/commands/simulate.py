@@ -253,6 +253,8 @@ def _regime_map(args: argparse.Namespace) -> int:
 
 def report_text(summary: dict) -> str:
     """The one-paragraph summary the command prints."""
+    from blendvision.metrics import format_cycle_time
+
     def fmt(entry: dict) -> str:
         if entry["time_s"] is None:
             until = summary.get("evaluated_until_s")
@@ -260,7 +262,6 @@ def report_text(summary: dict) -> str:
         bound = "<= " if entry.get("at_first_window") else ""
         return f"{bound}{entry['time_s']:.1f} s ({entry['revolutions']:.2f} rev)"
 
-    cycle = summary.get("cycle_time_s")
     blend, absolute = fmt(summary["blend_time"]), fmt(summary["percent_variance_blend_time"])
     warned = len(summary.get("warnings", []))
     seeded = (summary.get("tracers") or {}).get("seed_rpm") is not None
@@ -268,7 +269,7 @@ def report_text(summary: dict) -> str:
     return (f"{summary['model']} {summary['preset']}{speed}: {summary.get('regime', 'rolling')}, "
             f"surface {summary['failure_angle_deg']:.1f} deg, "
             f"delta0 {1e3 * summary['delta0_m']:.2f} mm ({summary['closure']}), "
-            + ("" if cycle is None else f"cycle time {cycle:.2f} s, ")
+            + f"{format_cycle_time(summary['cycle_time_s'])}, "
             + f"mean circulation (bed area / flux) {summary['mean_residence_time_s']:.2f} s; blend time {blend}"
             + ("" if absolute == blend else f", variance < 3e-4: {absolute}")
             + ("; '<=': already below the threshold when the first running window completes"

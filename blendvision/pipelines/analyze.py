@@ -165,14 +165,15 @@ class AnalysisSummary(Summary):
     def cycle_time_s(self) -> float | None:
         """Cycle time: the dominant period of the concentration series, s (None: no period above the noise).
 
-        The apex spacing (median spacing of the concentration peaks) stays beside it as
+        :func:`blendvision.metrics.dominant_period`, the rule of every command. The apex spacing
+        (median spacing of the concentration peaks) stays beside it, a diagnostic, as
         :attr:`cycle_time_apex_s`.
         """
         return self.details["cycle_time_s"]
 
     @property
     def cycle_time_apex_s(self) -> float | None:
-        """Median spacing of the concentration peaks, s (None: fewer than two peaks)."""
+        """Median spacing of the concentration peaks (a diagnostic), s (None: fewer than two peaks)."""
         return self.details["cycle_time_apex_s"]
 
     @property
@@ -364,8 +365,8 @@ def analyze_video(source: str | os.PathLike[str], window: WindowSpec, *,
     -----
     The cycle time ``cycle_time_s`` is the dominant period of the concentration series
     (:func:`blendvision.metrics.dominant_period`, above the noise floor 3/sqrt(n)); the
-    apex spacing of :func:`blendvision.metrics.cycle_time` stays beside it
-    (``cycle_time_apex_s``). Sanity checks (:mod:`blendvision.sanity`) go to the
+    apex spacing of :func:`blendvision.metrics.apex_spacing` stays beside it as a
+    diagnostic (``cycle_time_apex_s``). Sanity checks (:mod:`blendvision.sanity`) go to the
     summary's ``warnings``.
 
     The running variance is eq. 3-1 over a centred window of ``2 h + 1`` analysed frames.
@@ -503,9 +504,8 @@ def analyze_video(source: str | os.PathLike[str], window: WindowSpec, *,
     t_blend = metrics.blend_time(t, table["variance"].to_numpy(), var_threshold)
     t_rsd = metrics.blend_time(t, table["rsd"].to_numpy(), o.rsd_limit)
     peaks = metrics.find_peaks(t, c)
-    cycle = metrics.cycle_time(peaks)
-    period = metrics.dominant_period(t, c)  # the cycle time; apex spacing stays beside it
     rpm = o.rpm
+    cycle_keys = metrics.cycle_time_summary(t, c, peaks, rpm=rpm)  # the dominant period; apex spacing beside it
     duration_s = float(t[-1] - t[0]) if n > 1 else 0.0
     details: dict[str, Any] = {
         "video": str(source),
@@ -558,12 +558,7 @@ def analyze_video(source: str | os.PathLike[str], window: WindowSpec, *,
                            "threshold": o.rsd_limit, "time_s": t_rsd,
                            "revolutions": _revolutions(t_rsd, rpm),
                            "at_first_window": metrics.blended_from_start(t, table["rsd"], t_rsd)},
-        "cycle_time_s": period["period_s"],
-        "cycle_time": {**cycle, "revolutions": _revolutions(cycle["cycle_time_s"], rpm),
-                       "method": "apex spacing (median)"},
-        "cycle_time_dominant_period": {**period, "revolutions": _revolutions(period["period_s"], rpm),
-                                       "method": "first prominent autocorrelation peak above 3/sqrt(n)"},
-        "cycle_time_apex_s": cycle["cycle_time_s"],
+        **cycle_keys,
         "peaks": peaks,
         "duration_s": duration_s,
         "duration_revolutions": _revolutions(duration_s, rpm),

@@ -187,3 +187,12 @@ def test_the_throughput_table_is_the_benchmarks_committed_run():
     assert block == bench.markdown(report).strip(), (
         "run python benchmarks/analyze_throughput.py --json benchmarks/results/analyze_throughput.json "
         "and paste its table into docs/performance.md")
+
+
+def test_the_period_accuracy_table_is_what_the_script_gives():
+    """docs/methods.md's accuracy of the period estimators, rerun whole by tools/period_accuracy.py (about 9 s:
+    720 synthetic series of known period, three estimators each)."""
+    tool = load_tool("period_accuracy")
+    text = (ROOT / "docs" / "methods.md").read_text()
+    block = text[text.index(tool.START) + len(tool.START):text.index(tool.END)].strip()
+    assert block == tool.table(), "run tools/period_accuracy.py --write"

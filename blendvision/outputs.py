@@ -14,6 +14,10 @@ Every command, and the Python API, writes its results through :class:`OutputDir`
   interruption or SIGTERM it is deleted and ``--out`` is left as it was. No file of
   an earlier run survives a rerun. A user's folder is never deleted: only an earlier
   output whose every entry its manifest lists.
+* The staging folder is private (0700) while it is written; the output folder it
+  becomes has the permissions a new folder gets under the user's umask (0755 with
+  umask 022, 0750 with 027, 0700 with 077: :func:`published_mode`), and its files those
+  of a new file (0644, 0640, 0600). Nothing is ever opened wider than the umask allows.
 * Inputs are hashed (SHA-256) when the output folder is set up, before the
   computation reads them, and checked again before the results are committed: an
   input that changed in between raises :class:`InputChangedError` (exit code 1).
@@ -308,6 +312,45 @@ def _now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
+# ------------------------------------------------------------------ permissions
+
+#: Where Linux states the process's umask without changing it (kernel 4.7 and later).
+_PROC_STATUS = "/proc/self/status"
+
+
+def umask() -> int:
+    """The process's file-mode creation mask (e.g. ``0o022``).
+
+    Read from /proc where it is stated; elsewhere ``os.umask`` is the only way, which sets
+    a mask to read the old one: it sets 077 for that instant, so a file another thread
+    creates meanwhile is at worst more private, never less.
+    """
+    try:
+        with open(_PROC_STATUS) as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o077)
+    os.umask(mask)
+    return mask
+
+
+def published_mode(*, folder: bool) -> int:
+    """Permission bits of a new folder (0777) or file (0666) under the umask: 0755 / 0644 with umask 022."""
+    return (0o777 if folder else 0o666) & ~umask()
+
+
+def publish(path: str | os.PathLike[str], *, folder: bool) -> None:
+    """Give a finished output that was private while it was written (``mkdtemp``'s 0700,
+    ``mkstemp``'s 0600) the permissions of :func:`published_mode`, before it is renamed
+    into place. Only the rwx bits change: a set-group-ID bit inherited from a shared
+    parent folder stays."""
+    special = os.stat(path).st_mode & 0o7000
+    os.chmod(path, special | published_mode(folder=folder))
+
+
 # ------------------------------------------------------------------ the --out checks
 
 def check_out_dir(dest: str | os.PathLike) -> Path:
@@ -540,6 +583,7 @@ class OutputDir:
             for item in sorted(self._stage.iterdir()):
                 os.rename(item, target / item.name)
             return
+        publish(self._stage, folder=True)  # private while written; the umask's once complete
         old: Path | None = None
         if target.exists():
             if self._replace or not _visible(target):

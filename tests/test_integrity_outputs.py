@@ -6,6 +6,7 @@ import json
 import os
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from _integrity import SYNTH, make_synth, manifest, one_line_error, run_cli, snapshot
@@ -169,3 +170,69 @@ def test_an_earlier_output_with_foreign_files_is_refused(tmp_path):
     with pytest.raises(OutputRefused, match="mine.txt"):
         OutputDir(dest, command="x", argv=["x"], overwrite=True)
     assert (dest / "mine.txt").read_text() == "user file"
+
+
+# ------------------------------------------------------------------ permissions (issue 29): the user's umask
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def umask():
+    """``umask(mask)`` sets the process's umask for the test; the original comes back after it."""
+    original = os.umask(0o022)
+    os.umask(original)
+    yield os.umask
+    os.umask(original)
+
+
+def _mode(path: Path) -> int:
+    return path.stat().st_mode & 0o7777
+
+
+@pytest.mark.parametrize("mask, folder, file", [(0o022, 0o755, 0o644), (0o027, 0o750, 0o640),
+                                                 (0o077, 0o700, 0o600), (0o002, 0o775, 0o664)],
+                         ids=["umask-022", "umask-027", "umask-077", "umask-002"])
+def test_an_output_folder_and_its_files_follow_the_umask(tmp_path, umask, mask, folder, file):
+    umask(mask)
+    dest = tmp_path / "out"
+    with OutputDir(dest, command="x", argv=["x"]) as od:
+        stage = od.path("a.json").parent
+        assert _mode(stage) == 0o700  # private while it is written, whatever the umask
+        od.write_json("a.json", {})
+        od.write_csv("t.csv", pd.DataFrame({"a": [1]}))
+    assert _mode(dest) == folder
+    assert {p.name: _mode(p) for p in dest.iterdir()} == {"a.json": file, "t.csv": file, "manifest.json": file}
+    with OutputDir(dest, command="x", argv=["x"], overwrite=True) as od:  # a replaced output: the same
+        od.write_json("b.json", {})
+    assert _mode(dest) == folder and _mode(dest / "b.json") == file
+
+
+def test_an_output_in_a_shared_set_group_id_folder_keeps_the_bit(tmp_path, umask):
+    umask(0o002)
+    shared = tmp_path / "group"
+    shared.mkdir()
+    shared.chmod(0o2775)
+    with OutputDir(shared / "out", command="x", argv=["x"]) as od:
+        od.write_json("a.json", {})
+    assert _mode(shared / "out") == 0o2775  # new folders inherit the set-group-ID bit; publishing keeps it
+
+
+@pytest.mark.parametrize("mask, file", [(0o022, 0o644), (0o077, 0o600)], ids=["umask-022", "umask-077"])
+def test_the_window_preview_follows_the_umask(tmp_path, umask, capsys, mask, file):
+    umask(mask)
+    png = tmp_path / "w.png"
+    code, _, err = run_cli(["window", ROOT / "sample_frames" / "drum.avi", "--window",
+                            ROOT / "sample_frames" / "window.json", "-o", png], capsys)
+    assert code == 0, err
+    assert _mode(png) == file
+    assert [p.name for p in tmp_path.iterdir()] == ["w.png"]  # no temporary file left
+
+
+def test_the_umask_is_read_without_proc_as_well(tmp_path, umask, monkeypatch):
+    umask(0o027)
+    assert outputs.umask() == 0o027
+    monkeypatch.setattr(outputs, "_PROC_STATUS", str(tmp_path / "no-such-file"))
+    assert outputs.umask() == 0o027
+    assert os.umask(0o027) == 0o027  # and left as it was
+    assert outputs.published_mode(folder=True) == 0o750 and outputs.published_mode(folder=False) == 0o640

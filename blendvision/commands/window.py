@@ -178,12 +178,19 @@ def window_from_args(args: argparse.Namespace, frame_size: tuple[int, int], *,
 
 
 def write_bytes_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temporary file next to ``path``, then rename it into place."""
+    """Write ``data`` to a temporary file next to ``path``, then rename it into place.
+
+    The temporary file is private (0600) while it is written; the file renamed into place
+    has the permissions of a new file under the umask (:func:`blendvision.outputs.publish`).
+    """
+    from blendvision.outputs import publish
+
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        publish(tmp, folder=False)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

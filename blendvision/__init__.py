@@ -12,6 +12,10 @@ The pipelines are one call each (imported lazily, so ``import blendvision`` stay
 * :func:`analyze_video` (``blendvision analyze``), :func:`measure_flow` (``flow``), :func:`calibrate_frame` (``calibrate``),
   :func:`seed_from_video` (``seed``), :func:`compare_runs` (``compare``), :func:`simulate`
   and :func:`simulate_preset` (``simulate``, from :mod:`model.simulation`).
+* The long-running ones (analyze, flow, simulate, compare) take ``progress=`` (None: a bar on
+  a terminal only; True: always, the widget in a notebook; False; or a callable(done, total):
+  :mod:`blendvision.progress`); their results show as a table in a notebook (``_repr_html_``).
+* :func:`show_window`: one frame with the window and the marker pixels it counts, as a Figure.
 """
 
 from __future__ import annotations
@@ -82,7 +86,11 @@ _LAZY = {
     "PolygonWindow": "blendvision.pipelines.windows",
     "BandWindow": "blendvision.pipelines.windows",
     "AutoWindow": "blendvision.pipelines.windows",
+    "show_window": "blendvision.pipelines.preview",
 }
+#: Pipelines whose own signature does not take ``progress=`` yet: the public name is the call
+#: with the keyword added (:func:`blendvision.progress.accepting_progress`).
+_ADD_PROGRESS = ("analyze_video", "measure_flow")
 
 __all__ = ["__version__", *_LAZY]
 
@@ -92,6 +100,10 @@ def __getattr__(name: str) -> Any:
     if module is None:
         raise AttributeError(f"module 'blendvision' has no attribute {name!r}")
     value = getattr(importlib.import_module(module), name)
+    if name in _ADD_PROGRESS:
+        from blendvision.progress import accepting_progress
+
+        value = accepting_progress(value)
     globals()[name] = value
     return value
 

@@ -31,6 +31,7 @@ import numpy.typing as npt
 import pandas as pd
 from matplotlib.path import Path as PolygonPath
 
+from blendvision.progress import finish_early
 from model.bed import surface_axes, surface_to_drum
 from model.parabolic import return_inside_wall
 from model.rtd import FinishLine, finish_line, flow_direction
@@ -247,6 +248,7 @@ def advect(
         done = k + 1
         record(done)
         if until_all_crossed and not pending.any():
+            finish_early(steps)  # done, not interrupted: a progress bar ends at its count
             break
         if freeze and pending.size > 1000 and pending.sum() < 0.7 * pending.size:
             full_x[idx], full_y[idx] = x, y

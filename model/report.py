@@ -467,6 +467,11 @@ def _provenance_section(doc: Mapping[str, Any]) -> str:
     return "\n".join(out)
 
 
+def verdict_html(doc: Mapping[str, Any]) -> str:
+    """The verdict table and warnings of every pair as HTML, the report's own sections (escaped)."""
+    return "\n".join(_verdict_section(doc, i) for i in range(len(doc.get("pairs", []))))
+
+
 def verdict_text(doc: Mapping[str, Any]) -> str:
     """The verdict tables and warnings of every pair as plain text (what ``compare`` prints)."""
     lines = []

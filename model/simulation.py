@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from blendvision import defaults, limits, validation
-from blendvision.progress import progress
+from blendvision.progress import ProgressOption, progress, progress_shown
 from blendvision.metrics import RunningWindow, blend_variance_threshold
 from blendvision.results import SavedResult, Summary
 from model import ModelError, advect, applicability, avalanche, regime, regime_map, rtd, tracers, transport
@@ -753,7 +753,8 @@ def _collect_model_warnings() -> Iterator[list[str]]:
 
 
 def simulate(drum: Drum, operation: Operation, material: Material, *,
-             options: SimulateOptions = SimulateOptions(), label: str = "custom") -> Simulation:
+             options: SimulateOptions = SimulateOptions(), label: str = "custom",
+             progress: ProgressOption = None) -> Simulation:
     """Predict the concentration at the finish line, its running variance and the blend time.
 
     Parameters
@@ -762,6 +763,11 @@ def simulate(drum: Drum, operation: Operation, material: Material, *,
     options : SimulateOptions
     label : str
         Name of the run in titles and the summary's ``preset`` (a preset name, or "custom").
+    progress : None, bool or callable(done, total)
+        None (default): a bar on stderr when it is a terminal; True: always (tqdm.auto: the
+        widget in a Jupyter notebook); False: never; a callable is called with the steps done
+        and the total, from 0 up, once per stage (advection, transport)
+        (:mod:`blendvision.progress`).
 
     Returns
     -------
@@ -784,7 +790,7 @@ def simulate(drum: Drum, operation: Operation, material: Material, *,
     ...                options=SimulateOptions(n_tracers=200, duration_s=30))  # doctest: +SKIP
     >>> sim.summary.mean_residence_time_s  # doctest: +SKIP
     """
-    with _collect_model_warnings() as logged:
+    with _collect_model_warnings() as logged, progress_shown(progress):
         sim = _simulate(drum, operation, material, options=options, label=label)
     extra = tuple(m for m in dict.fromkeys(logged) if m not in sim.summary.warnings)
     if not extra:
@@ -897,7 +903,7 @@ def simulate_preset(preset: str | None, *, options: SimulateOptions = SimulateOp
                     cohesion_pa: float | None = None, phi_deg: float | None = None,
                     radius_m: float | None = None, length_m: float | None = None,
                     grain_diameter_m: float | None = None, bulk_density_kg_m3: float | None = None,
-                    wall_friction_deg: float | None = None) -> Simulation:
+                    wall_friction_deg: float | None = None, progress: ProgressOption = None) -> Simulation:
     """:func:`simulate` from an experiment of chapter 3 (``model.params.PRESETS``) with overrides, or any drum.
 
     With ``preset`` None the drum, speed and material are all given (:data:`REQUIRED_FLAGS`;
@@ -905,6 +911,7 @@ def simulate_preset(preset: str | None, *, options: SimulateOptions = SimulateOp
     density is given, the run is :data:`DEFAULT_PRESET`'s with the overrides. Tracers
     seeded from a video (``options.tracers``, a seed.json with ``rpm`` beside it) set the
     speed when ``rpm`` is None and refuse an ``rpm`` that conflicts (:func:`seeded_rpm`).
+    ``progress``: as for :func:`simulate`.
 
     Examples
     --------
@@ -920,7 +927,8 @@ def simulate_preset(preset: str | None, *, options: SimulateOptions = SimulateOp
                                              length_m=length_m, grain_diameter_m=grain_diameter_m,
                                              bulk_density_kg_m3=bulk_density_kg_m3,
                                              wall_friction_deg=wall_friction_deg)
-    return simulate(drum, operation, material, options=options, label="custom" if preset is None else preset)
+    return simulate(drum, operation, material, options=options, label="custom" if preset is None else preset,
+                    progress=progress)
 
 
 def default_preset(preset: str | None, *, radius_m: float | None = None, grain_diameter_m: float | None = None,

@@ -26,7 +26,7 @@ LAYERS: dict[str, int] = {
     "blendvision.schema": 0,
     "blendvision.figures": 0,
     "blendvision.errors": 0,  # AnalysisError (exit code 1)
-    "blendvision.progress": 0,  # progress bars on a terminal
+    "blendvision.progress": 0,  # progress bars, and the API's progress= choice
     "blendvision.outputs": 0,  # the output-folder contract, provenance, SIGTERM
     "blendvision.validation": 0,  # validated option types, strict JSON, CSV errors naming the file
     "blendvision.limits": 0,  # memory bounds checked up front

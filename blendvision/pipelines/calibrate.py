@@ -103,8 +103,12 @@ class CalibrationResult(SavedResult):
     def figures(self) -> dict[str, Figure]:
         return {"calibration.png": calibration_figure(self.gray, self.calibration, bed=self.bed)}
 
+    def _record(self) -> dict[str, Any]:
+        """calibration.json (this result's summary)."""
+        return {**self.calibration.to_json(), "warnings": list(self.warnings)}
+
     def write(self, out: OutputDir) -> None:
-        out.write_json("calibration.json", {**self.calibration.to_json(), "warnings": list(self.warnings)})
+        out.write_json("calibration.json", self._record())
         for name, fig in self.figures().items():
             out.write_figure(name, fig)
 

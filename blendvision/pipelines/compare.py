@@ -29,6 +29,7 @@ import pandas as pd
 
 from blendvision import __version__, defaults, limits
 from blendvision.outputs import describe_input, to_jsonable
+from blendvision.progress import ProgressOption, check_progress, progress_shown
 from blendvision.results import SavedResult, Summary
 
 if TYPE_CHECKING:
@@ -446,6 +447,12 @@ class Comparison(SavedResult):
         return {**{k: doc[k] for k in keys[:at]}, "command_line": [str(a) for a in argv],
                 **{k: doc[k] for k in keys[at:]}}
 
+    def _html_body(self) -> str:
+        """The notebook view: every pair's verdict table and warnings, as in report.html."""
+        from model.report import verdict_html
+
+        return verdict_html(self.summary.to_dict())
+
     def report_text(self) -> str:
         """The verdict tables and warnings of every pair as plain text (what ``blendvision compare`` prints)."""
         from model.report import verdict_text
@@ -478,7 +485,7 @@ class Comparison(SavedResult):
 
 
 def compare_runs(measured: Sequence[Any], simulated: Sequence[Any] = (), *,
-                 options: CompareRunsOptions = CompareRunsOptions()) -> Comparison:
+                 options: CompareRunsOptions = CompareRunsOptions(), progress: ProgressOption = None) -> Comparison:
     """Align measured and simulated runs and compare them by the chapter-4 metrics.
 
     Parameters
@@ -487,6 +494,9 @@ def compare_runs(measured: Sequence[Any], simulated: Sequence[Any] = (), *,
     simulated : sequence of simulate folders, Simulation results or Run
         Empty when ``options.simulate_models`` asks compare to run the simulations.
     options : CompareRunsOptions
+    progress : None, bool or callable(done, total)
+        The progress of the simulations ``options.simulate_models`` runs, as for
+        :func:`model.simulation.simulate` (aligning and comparing take no time worth showing).
 
     Returns
     -------
@@ -504,6 +514,7 @@ def compare_runs(measured: Sequence[Any], simulated: Sequence[Any] = (), *,
     from model.compare import CompareOptions, compare_pair
 
     o = options
+    check_progress(progress)
     if not simulated and not o.simulate_models:
         raise ValueError("give --simulated DIR [DIR ...] (simulate output folders) or --simulate MODEL")
     if simulated and o.simulate_models:
@@ -516,7 +527,8 @@ def compare_runs(measured: Sequence[Any], simulated: Sequence[Any] = (), *,
         limits.check_compare_grid("--dt", o.dt_s, duration_s=longest, n_pairs=max(n_pairs, 1))
     made: list[MadeSimulation] = []
     if o.simulate_models:
-        simulated_loaded, pairs, made = simulate_runs(measured_loaded, o)
+        with progress_shown(progress):
+            simulated_loaded, pairs, made = simulate_runs(measured_loaded, o)
     else:
         simulated_loaded = [
             _as_run(s, kind="simulated", label=lab, rpm=o.rpm, index=i)

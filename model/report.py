@@ -483,6 +483,11 @@ def cycle_times_text(pair: Mapping[str, Any]) -> str:
             f"{format_cycle_time(c['simulated_s'])}, {format_apex_spacing(a['simulated_s'])}")
 
 
+def verdict_html(doc: Mapping[str, Any]) -> str:
+    """The verdict table and warnings of every pair as HTML, the report's own sections (escaped)."""
+    return "\n".join(_verdict_section(doc, i) for i in range(len(doc.get("pairs", []))))
+
+
 def verdict_text(doc: Mapping[str, Any]) -> str:
     """The verdict tables and warnings of every pair as plain text (what ``compare`` prints)."""
     lines = []

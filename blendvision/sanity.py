@@ -93,6 +93,26 @@ def consecutive_warnings(indices: npt.ArrayLike, step_px: npt.ArrayLike | None, 
     return out
 
 
+#: A cycle shorter than this share of a revolution is not a circulation of the bed: a grain goes
+#: round with the rigid bed from the layer's foot back to its head, and the measured cycles of
+#: drums a third full are about half a revolution (the sample 0.54, the dissertation's 4.6 rpm
+#: runs about 0.5, a DEM drum 0.47); a cohesive drum's avalanches (every 1.1 s at 4.5 rpm, 0.08
+#: revolution) or counting noise give such short periods.
+MIN_CYCLE_REVOLUTIONS = 0.2
+
+
+def cycle_time_warnings(cycle_time_s: float | None, rpm: float | None) -> list[str]:
+    """A warning when the dominant period is far below the drum's revolution time (rpm known)."""
+    if cycle_time_s is None or rpm is None or not (math.isfinite(cycle_time_s) and rpm > 0):
+        return []
+    revolutions = cycle_time_s * rpm / 60.0
+    if revolutions < MIN_CYCLE_REVOLUTIONS:
+        return [f"the cycle time {cycle_time_s:.2f} s is {revolutions:.2f} revolutions at {rpm:g} rpm, far below "
+                f"the half revolution a bed one third full takes to circulate: the period is more likely "
+                f"the surface's avalanches or noise than the circulation; check the window and the video"]
+    return []
+
+
 def concentration_warnings(mixed_level: float) -> list[str]:
     if not math.isfinite(mixed_level):
         return []

@@ -53,3 +53,14 @@ def test_marker_grain_area():
     m[40, 40] = True  # a single pixel is noise
     assert sanity.marker_grain_area_px(m) == 25.0
     assert sanity.marker_grain_area_px(np.zeros((5, 5), bool)) is None
+
+
+def test_a_cycle_far_below_a_revolution_warns():
+    """A dominant period of a small fraction of a revolution is no circulation (issue 26 item 8):
+    the cohesive drum's 0.53 s at 4.5 rpm warns, the sample's 3.5 s at 9.2 rpm does not."""
+    from blendvision import sanity
+
+    (warning,) = sanity.cycle_time_warnings(0.53, 4.5)
+    assert "0.04 revolutions" in warning and "avalanches" in warning
+    assert sanity.cycle_time_warnings(3.5, 9.2) == []
+    assert sanity.cycle_time_warnings(None, 9.2) == [] and sanity.cycle_time_warnings(0.5, None) == []

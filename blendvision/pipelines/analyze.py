@@ -566,6 +566,7 @@ def analyze_video(source: str | os.PathLike[str], window: WindowSpec, *,
         "drum": None if rpm is None else {"rpm": rpm, "period_s": 60.0 / rpm},
     }
     warnings += sanity.concentration_warnings(p)
+    warnings += sanity.cycle_time_warnings(cycle_keys.get("cycle_time_s"), rpm)
     grain_px = o.markers.grain_px
     grain_area = (np.pi * grain_px**2 / 4 if grain_px else
                   sanity.marker_grain_area_px(setup.first_markers) if setup.first_markers is not None else None)

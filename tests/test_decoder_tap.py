@@ -196,3 +196,33 @@ def test_the_abrupt_limit_grows_with_the_frames_tested_and_still_flags_garbage()
     hist[4000, q.HISTOGRAM_BINS + 14] += 0.08  # garbage: a class the scene does not have
     flagged = q.flag_frames(table, histograms=hist)
     assert flagged.loc[flagged["abrupt"], "frame"].tolist() == [4000]
+
+
+@needs_ffmpeg
+def test_analyze_hands_the_streams_key_frames_to_the_garbage_test(tmp_path, monkeypatch):
+    """The pipeline passes the container's key frames of an inter-frame stream (GOP 12 here) to
+    flag_frames, so they are compared like with like; an intra-only stream passes none."""
+    from blendvision import cli, quality, synthetic
+    from tests._media import write_video
+
+    scene = synthetic.DrumScene(frame_size=(320, 200), fps=15.0, duration_s=6.0, rpm=8.0, seed=3)
+    src = write_video(tmp_path / "src.avi", list(synthetic.render_frames(scene)), fps=scene.fps)
+    window = tmp_path / "window.json"
+    window.write_text(json.dumps(scene.window_json()))
+    inter = tmp_path / "inter.avi"
+    subprocess.run(["ffmpeg", "-hide_banner", "-loglevel", "error", "-y", "-i", str(src), "-c:v", "mpeg4",
+                    "-vtag", "XVID", "-q:v", "4", "-g", "12", "-bf", "0", str(inter)], check=True)
+    seen = []
+    real = quality.flag_frames
+
+    def recording(table, **kwargs):
+        seen.append(kwargs.get("key_frames"))
+        return real(table, **kwargs)
+
+    monkeypatch.setattr(quality, "flag_frames", recording)
+    for video in (inter, src):
+        assert cli.main(["analyze", str(video), "--window", str(window), "--half-window-s", "1",
+                         "--out", str(tmp_path / video.stem)]) == 0
+    keys, intra = seen
+    assert intra is None  # FFV1: every frame a key frame
+    assert keys is not None and np.flatnonzero(keys).tolist() == list(range(0, 90, 12))

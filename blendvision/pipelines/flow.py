@@ -188,7 +188,7 @@ def measure_flow(source: str | os.PathLike[str], *, options: FlowOptions = FlowO
     orientation = Orientation(flip=o.flip, rotate_deg=o.rotate_deg)  # type: ignore[arg-type]
     with FrameSource(source, fps=o.fps, orientation=orientation, frame_range=frame_range) as frames_in:
         frames = iter(progress(frames_in, total=frames_in.frame_count, label="flow"))
-        stride = _pair_stride(frames_in.frame_count, frames_in.frame_range, o)
+        stride = _pair_stride(frames_in.frame_count, frames_in.frame_range, float(frames_in.fps), o)
         first = next(frames, None)
         if first is None:
             raise ValueError(f"no frames of {source} fall in the frame range (--frames)")
@@ -300,13 +300,14 @@ def _fastest(speeds: np.ndarray) -> float:
     return float(finite[np.argmax(np.abs(finite))]) if finite.size else float("nan")
 
 
-def _pair_stride(frame_count: int | None, frame_range: Any, o: FlowOptions) -> int:
+def _pair_stride(frame_count: int | None, frame_range: Any, fps: float, o: FlowOptions) -> int:
     """Every how many-th frame pair is computed for about ``o.pairs`` pairs over the run (1: all,
     or when the number of frames is not known)."""
     if o.pairs is None or frame_count is None:
         return 1
-    first = frame_range.start_frame or 0
-    last = frame_count if frame_range.stop_frame is None else min(frame_count, frame_range.stop_frame)
+    first = frame_range.first_index(fps)
+    stop = frame_range.stop_index(fps)
+    last = frame_count if stop is None else min(frame_count, stop)
     frames = max(0, (last - first + frame_range.step - 1) // frame_range.step)
     return max(1, math.ceil((frames - 1) / o.pairs))
 
